@@ -1,0 +1,279 @@
+"""Euler integration of many runs: a jit-compiled ``lax.scan`` of ``model.step``, vmapped over
+runs, with the phase statistics streamed inside the scan (no trajectory is stored, so memory
+does not grow with the number of steps).
+
+Streaming reducer (``docs/euler-spec.md``). The per-step cost of the statistics is a shift and
+two ORs on one 64-bit word per leg: bits 0..31 of ``hist`` hold the leg's protraction flag
+after each step of the current block (bit 0 the newest), bits 32..62 flag the steps at which the
+leg switched to protraction with its PEP above its AEP (chatter). The flag itself is bit 0, so the
+word *is* the discrete half of the state and the scan carries nothing else per step.
+Every ``BLOCK`` = 31 steps the words are decoded with popcount / count-leading-zeros into onset
+step indices, cycles are closed and their phases accumulated (one division, cos and sin per block,
+not per step), and the words restart from the current flag.
+
+The transient is integrated without any bookkeeping: a cycle counts only if it starts at or
+after the end of the transient, so nothing from the transient is needed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from legjax.model import LegState, StepParams, step
+
+BLOCK = 31  # steps per decoded word: protraction history needs BLOCK + 1 bits, chatter BLOCK
+_CHAT = 32  # bit offset of the chatter history inside the word
+
+
+class PhaseAcc(NamedTuple):
+    """Running statistics of one run between blocks; ``P`` phased legs, ``L`` legs.
+
+    n1: () int32, window step of the last reference onset, -1 before the first.
+    count: (P,) int32, onsets of each phased leg in the current cycle (saturates at 2).
+    first: (P,) int32, window step of that leg's first onset in the current cycle.
+    s_cos, s_sin: (P,) float, sums of cos(2 pi phi), sin(2 pi phi) over defined cycles.
+    cycles, undefined: (P,) int32, counts of defined / undefined cycles.
+    onsets: (L,) int32, protraction onsets of every leg in the window.
+    last: (L,) int32, window step of every leg's last onset, -1 when none.
+    chatter: () int32, onsets (any leg) with PEP above AEP, in the window.
+    overflow: () int32, reference cycles lost because two closed within one block (possible
+        only when the reference leg is itself coupled and chatters).
+    """
+
+    n1: jax.Array
+    count: jax.Array
+    first: jax.Array
+    s_cos: jax.Array
+    s_sin: jax.Array
+    cycles: jax.Array
+    undefined: jax.Array
+    onsets: jax.Array
+    last: jax.Array
+    chatter: jax.Array
+    overflow: jax.Array
+
+
+class RunResult(NamedTuple):
+    """Per-run results (batched: leading ``runs`` axis).
+
+    phase: (P,) float in [0, 1), circular mean phase, NaN when no cycle was defined.
+    resultant: (P,) float, mean resultant length, NaN when no cycle was defined.
+    cycles, undefined: (P,) int32.
+    onsets: (L,) int32, protraction onsets per leg in the window.
+    last_onset: (L,) int32, step index (from t = 0) of each leg's last onset, -1 when none.
+    chatter, overflow: () int32.
+    x, prot: (L,) final state.
+    """
+
+    phase: jax.Array
+    resultant: jax.Array
+    cycles: jax.Array
+    undefined: jax.Array
+    onsets: jax.Array
+    last_onset: jax.Array
+    chatter: jax.Array
+    overflow: jax.Array
+    x: jax.Array
+    prot: jax.Array
+
+
+def _init_acc(legs: int, n_phased: int, dtype) -> PhaseAcc:
+    zi = jnp.zeros((n_phased,), jnp.int32)
+    zf = jnp.zeros((n_phased,), dtype)
+    return PhaseAcc(
+        n1=jnp.int32(-1),
+        count=zi,
+        first=zi,
+        s_cos=zf,
+        s_sin=zf,
+        cycles=zi,
+        undefined=zi,
+        onsets=jnp.zeros((legs,), jnp.int32),
+        last=jnp.full((legs,), -1, jnp.int32),
+        chatter=jnp.int32(0),
+        overflow=jnp.int32(0),
+    )
+
+
+def _u64(v) -> jax.Array:
+    return jnp.asarray(v, jnp.uint64)
+
+
+def _popcount(w) -> jax.Array:
+    return jax.lax.population_count(w).astype(jnp.int32)
+
+
+def _earliest(w, nbits: int) -> jax.Array:
+    """Block step of the earliest onset in word ``w`` (bit k <-> step nbits - 1 - k)."""
+    return (nbits - 1 - (63 - jax.lax.clz(w).astype(jnp.int32))).astype(jnp.int32)
+
+
+def _latest(w, nbits: int) -> jax.Array:
+    """Block step of the latest onset in ``w`` (lowest set bit)."""
+    tz = _popcount((w & (~w + _u64(1))) - _u64(1))
+    return (nbits - 1 - tz).astype(jnp.int32)
+
+
+def _decode(acc: PhaseAcc, hist, base, nbits: int, ref: int, phased) -> PhaseAcc:
+    """Decode one block of ``nbits`` steps starting at window step ``base``.
+
+    hist: (L,) uint64 words as described in the module docstring.
+    """
+    low = _u64((1 << nbits) - 1)
+    onset = (~hist >> _u64(1)) & hist & low
+    chat = (hist >> _u64(_CHAT)) & low
+    any_on = onset != 0
+    acc = acc._replace(
+        onsets=acc.onsets + _popcount(onset),
+        last=jnp.where(any_on, base + _latest(onset, nbits), acc.last),
+        chatter=acc.chatter + jnp.sum(_popcount(chat), dtype=jnp.int32),
+    )
+
+    o_ref = onset[ref]
+    has_ref = o_ref != 0
+    t_first = _earliest(o_ref, nbits)  # the onset that closes the current cycle
+    t_last = _latest(o_ref, nbits)  # the onset that opens the next one
+    lost = jnp.maximum(_popcount(o_ref) - 1, 0)
+
+    o_ph = onset[phased,]
+    # Bits of steps strictly before t_first are the bits above k = nbits - 1 - t_first.
+    k_first = _u64(nbits - 1 - t_first)
+    k_last = _u64(nbits - 1 - t_last)
+    before = jnp.where(has_ref, o_ph & ~((_u64(2) << k_first) - _u64(1)), o_ph)
+    after = o_ph & ((_u64(2) << k_last) - _u64(1))
+    n_before = _popcount(before)
+    total = jnp.minimum(acc.count + n_before, 2)
+    first = jnp.where(acc.count > 0, acc.first, base + _earliest(before, nbits))
+
+    close = has_ref & (acc.n1 >= 0)
+    ok = close & (total == 1)
+    dtype = acc.s_cos.dtype
+    n_ref = base + t_first
+    phi = (first - acc.n1).astype(dtype) / jnp.maximum(n_ref - acc.n1, 1).astype(dtype)
+    ang = (2 * math.pi) * phi
+    return acc._replace(
+        s_cos=acc.s_cos + jnp.where(ok, jnp.cos(ang), 0),
+        s_sin=acc.s_sin + jnp.where(ok, jnp.sin(ang), 0),
+        cycles=acc.cycles + ok.astype(jnp.int32),
+        undefined=acc.undefined + (close & ~ok).astype(jnp.int32),
+        n1=jnp.where(has_ref, base + t_last, acc.n1),
+        count=jnp.where(has_ref, jnp.minimum(_popcount(after), 2), total),
+        first=jnp.where(has_ref, base + _earliest(after, nbits), first),
+        overflow=acc.overflow + lost,
+    )
+
+
+def run_one(
+    state: LegState,
+    p: StepParams,
+    *,
+    n_transient: int,
+    n_window: int,
+    ref: int = 0,
+    unroll: int = 1,
+) -> RunResult:
+    """Integrate one run for ``n_transient + n_window`` steps and reduce it to statistics.
+
+    state: initial ``LegState`` with x (L,), prot (L,).
+    p: ``StepParams`` of this run.
+    n_transient, n_window: static step counts; a reference cycle is counted only when it
+        starts at a step >= n_transient and closes before the end (``docs/euler-spec.md``).
+    ref: static index of the reference leg; every other leg is phased against it.
+    unroll: static ``lax.scan`` unroll factor of the per-step loops.
+    """
+    legs = state.x.shape[0]
+    phased = tuple(i for i in range(legs) if i != ref)
+    dtype = state.x.dtype
+    receivers = sorted({i for _, _, i in p.pattern})
+    can_chatter = jnp.asarray([i in receivers for i in range(legs)])
+
+    def dyn(s, _):
+        return step(s, p)[0], None
+
+    state, _ = jax.lax.scan(dyn, state, None, length=n_transient, unroll=unroll)
+
+    def inner(carry, _):
+        x, hist = carry
+        s, onset, peps = step(LegState(x, (hist & _u64(1)) == 1), p)
+        chat = onset & can_chatter & (peps > p.iaep)
+        hist = (hist << _u64(1)) | s.prot.astype(jnp.uint64)
+        hist = hist | (chat.astype(jnp.uint64) << _u64(_CHAT))
+        return (s.x, hist), None
+
+    def run_block(carry, nbits: int):
+        x, prot, acc, base = carry
+        (x, hist), _ = jax.lax.scan(
+            inner, (x, prot.astype(jnp.uint64)), None, length=nbits, unroll=unroll
+        )
+        acc = _decode(acc, hist, base, nbits, ref, phased)
+        return (x, (hist & _u64(1)) == 1, acc, base + nbits)
+
+    carry = (state.x, state.prot, _init_acc(legs, len(phased), dtype), jnp.int32(0))
+    n_blocks, rest = divmod(n_window, BLOCK)
+    carry, _ = jax.lax.scan(
+        lambda c, _: (run_block(c, BLOCK), None), carry, None, length=n_blocks
+    )
+    if rest:
+        carry = run_block(carry, rest)
+    x, prot, acc, _ = carry
+
+    none = acc.cycles == 0
+    phase = jnp.mod(jnp.arctan2(acc.s_sin, acc.s_cos) / (2 * math.pi), 1.0)
+    # mod can round a tiny negative angle up to exactly 1.0; phases live in [0, 1).
+    phase = jnp.where(phase >= 1.0, 0.0, phase)
+    resultant = jnp.hypot(acc.s_cos, acc.s_sin) / jnp.maximum(acc.cycles, 1).astype(dtype)
+    return RunResult(
+        phase=jnp.where(none, jnp.nan, phase),
+        resultant=jnp.where(none, jnp.nan, resultant),
+        cycles=acc.cycles,
+        undefined=acc.undefined,
+        onsets=acc.onsets,
+        last_onset=jnp.where(acc.last >= 0, acc.last + n_transient, -1),
+        chatter=acc.chatter,
+        overflow=acc.overflow,
+        x=x,
+        prot=prot,
+    )
+
+
+def run_batch(
+    state: LegState,
+    p: StepParams,
+    *,
+    n_transient: int,
+    n_window: int,
+    ref: int = 0,
+    unroll: int = 1,
+) -> RunResult:
+    """``run_one`` vmapped over a leading run axis of every array leaf (the one batching
+    boundary of the package). Not jitted: see ``compiled_batch``."""
+    fn = lambda s, q: run_one(  # noqa: E731
+        s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
+    )
+    return jax.vmap(fn, in_axes=(0, 0))(state, p)
+
+
+_CACHE: dict = {}
+
+
+def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 1):
+    """A jitted ``run_batch`` for the given static settings, sharded over all local devices
+    along the run axis (a no-op on one device). Cached per setting."""
+    key = (n_transient, n_window, ref, unroll)
+    if key not in _CACHE:
+        devices = jax.local_devices()
+        fn = lambda s, q: run_batch(  # noqa: E731
+            s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
+        )
+        if len(devices) > 1:
+            mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
+            shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
+            _CACHE[key] = jax.jit(fn, in_shardings=shard, out_shardings=shard)
+        else:
+            _CACHE[key] = jax.jit(fn)
+    return _CACHE[key]

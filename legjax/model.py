@@ -69,7 +69,7 @@ def coupling_pattern(alpha) -> tuple[tuple[int, int, int], ...]:
 
     a = np.asarray(alpha)
     nz = np.any(a != 0, axis=tuple(range(a.ndim - 3)))
-    return tuple((int(k), int(j), int(i)) for k, j, i in zip(*np.nonzero(nz)))
+    return tuple((int(k), int(j), int(i)) for k, j, i in zip(*np.nonzero(nz), strict=False))
 
 
 def mechanism_output(k: int, state: LegState, p: StepParams, j: int) -> jax.Array:

@@ -23,23 +23,17 @@ __all__ = ["pair_inputs", "run"]
 _TWO_PI = 2.0 * np.pi
 
 
-def _per_run_leg(
-    value: ArrayLike, runs: int, legs: int, dtype: np.dtype, name: str
-) -> np.ndarray:
+def _per_run_leg(value: ArrayLike, runs: int, legs: int, dtype: np.dtype, name: str) -> np.ndarray:
     """Broadcast a scalar, ``(runs,)`` or ``(runs, L)`` value to ``(L, runs)``."""
     arr = np.asarray(value, dtype=dtype)
     if arr.ndim == 0:
         arr = np.broadcast_to(arr, (runs,))
     if arr.ndim == 1:
         if arr.shape[0] != runs:
-            raise ValueError(
-                f"{name} must have shape (runs,) = ({runs},), got {arr.shape}"
-            )
+            raise ValueError(f"{name} must have shape (runs,) = ({runs},), got {arr.shape}")
         return np.ascontiguousarray(np.broadcast_to(arr, (legs, runs)))
     if arr.shape != (runs, legs):
-        raise ValueError(
-            f"{name} must be a scalar, (runs,) or (runs, L), got {arr.shape}"
-        )
+        raise ValueError(f"{name} must be a scalar, (runs,) or (runs, L), got {arr.shape}")
     return np.ascontiguousarray(arr.T)
 
 
@@ -126,9 +120,7 @@ def run(
         raise ValueError(f"prot0 must have shape {(runs, legs)}, got {prot_in.shape}")
     alpha_in = np.asarray(alpha, dtype=dt)
     if alpha_in.shape != (runs, 3, legs, legs):
-        raise ValueError(
-            f"alpha must have shape {(runs, 3, legs, legs)}, got {alpha_in.shape}"
-        )
+        raise ValueError(f"alpha must have shape {(runs, 3, legs, legs)}, got {alpha_in.shape}")
     n_transient = int(n_transient)
     n_window = int(n_window)
     if n_transient < 0 or n_window < 0:
@@ -186,9 +178,7 @@ def run(
         mech[(1, j)] = m2[j]
     for j in m3_senders:
         mech[(2, j)] = m3[j]
-    coupled_terms = [
-        (pep[i], [(mech[(k, j)], a) for (k, j, a) in terms[i]]) for i in coupled
-    ]
+    coupled_terms = [(pep[i], [(mech[(k, j)], a) for (k, j, a) in terms[i]]) for i in coupled]
 
     # ---- statistics buffers ----
     phased = [i for i in range(legs) if i != ref]
@@ -292,9 +282,7 @@ def run(
         phase = np.mod(phase, ftype(1.0))
         phase = np.where(phase >= 1, phase - ftype(1.0), phase)
         phase = np.where(defined, phase, np.nan).astype(dt)
-        resultant = np.where(
-            defined, np.hypot(s_cos, s_sin) / np.maximum(cycles, 1), np.nan
-        )
+        resultant = np.where(defined, np.hypot(s_cos, s_sin) / np.maximum(cycles, 1), np.nan)
         resultant = resultant.astype(dt)
     finite = np.all(np.isfinite(x_out), axis=1)  # (runs,)
     status = np.where(defined, 0, 1)
@@ -312,9 +300,7 @@ def run(
         "prot": np.ascontiguousarray(prot.T),
     }
     if n_rec > 0:
-        out["onsets"] = np.ascontiguousarray(
-            onsets_f.reshape(legs, runs, n_rec).transpose(1, 0, 2)
-        )
+        out["onsets"] = np.ascontiguousarray(onsets_f.reshape(legs, runs, n_rec).transpose(1, 0, 2))
     return out
 
 

@@ -215,9 +215,7 @@ def run_one(
 
     carry = (state.x, state.prot, _init_acc(legs, len(phased), dtype), jnp.int32(0))
     n_blocks, rest = divmod(n_window, BLOCK)
-    carry, _ = jax.lax.scan(
-        lambda c, _: (run_block(c, BLOCK), None), carry, None, length=n_blocks
-    )
+    carry, _ = jax.lax.scan(lambda c, _: (run_block(c, BLOCK), None), carry, None, length=n_blocks)
     if rest:
         carry = run_block(carry, rest)
     x, prot, acc, _ = carry
@@ -277,3 +275,77 @@ def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 
         else:
             _CACHE[key] = jax.jit(fn)
     return _CACHE[key]
+
+
+def pair_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
+    """Flat runs of a pair sweep, in C order over ``(start, alpha, vbar, ic)``.
+
+    L1 (the sender, leg 0) starts at ``(IPEP, v_p)``; L2 at ``x0`` in the start's velocity.
+    Returns numpy-backed ``(state, params, grid_shape)`` with a leading run axis of length
+    ``prod(grid_shape)``.
+    """
+    dtype = np.dtype(cfg.dtype)
+    shape = (len(cfg.starts), len(cfg.alpha), len(cfg.vbar), len(cfg.x0))
+    prot2, alpha, vbar, x0 = np.meshgrid(
+        np.array([s == "protraction" for s in cfg.starts]),
+        cfg.alpha, cfg.vbar, cfg.x0, indexing="ij",
+    )  # fmt: skip
+    runs = x0.size
+    x = np.stack([np.full(runs, cfg.ipep), x0.ravel()], axis=1).astype(dtype)
+    prot = np.stack([np.ones(runs, bool), prot2.ravel()], axis=1)
+    a = np.zeros((runs, 3, 2, 2), dtype)
+    a[:, cfg.mechanism - 1, 0, 1] = alpha.ravel()
+    # v_r * dt as (-vbar * v_p) * dt, the order the numpy baseline uses too.
+    dxr = ((-vbar.ravel() * cfg.vp) * cfg.dt).astype(dtype)
+    dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
+    params = StepParams(
+        dxp=dxp, dxr=dxr, alpha=a, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+        pattern=((cfg.mechanism - 1, 0, 1),),
+    )  # fmt: skip
+    return LegState(x, prot), params, shape
+
+
+def _take(tree, lo: int, hi: int, size: int):
+    """Rows lo:hi of every leaf, padded to ``size`` rows by repeating the last row (so every
+    chunk has one static shape and compiles once)."""
+
+    def cut(a):
+        part = a[lo:hi]
+        if hi - lo < size:
+            pad = np.repeat(part[-1:], size - (hi - lo), axis=0)
+            part = np.concatenate([part, pad], axis=0)
+        return part
+
+    return jax.tree_util.tree_map(cut, tree)
+
+
+def run_chunks(
+    state: LegState,
+    params: StepParams,
+    *,
+    n_transient: int,
+    n_window: int,
+    chunk_size: int,
+    ref: int = 0,
+    progress=None,
+) -> dict[str, np.ndarray]:
+    """Run every row of ``state`` / ``params`` in chunks of at most ``chunk_size`` runs.
+
+    The chunk is rounded up to a multiple of the local device count and sharded over the
+    devices. ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
+    ``RunResult`` fields as numpy arrays with a leading run axis.
+    """
+    runs = state.x.shape[0]
+    ndev = len(jax.local_devices())
+    size = min(chunk_size, runs)
+    size = -(-size // ndev) * ndev
+    fn = compiled_batch(n_transient, n_window, ref)
+    parts: list[RunResult] = []
+    for lo in range(0, runs, size):
+        hi = min(lo + size, runs)
+        s, q = _take((state, params), lo, hi, size)
+        out = jax.device_get(fn(s, q))
+        parts.append(jax.tree_util.tree_map(lambda a, n=hi - lo: np.asarray(a)[:n], out))
+        if progress is not None:
+            progress(hi, runs)
+    return {f: np.concatenate([getattr(p, f) for p in parts]) for f in RunResult._fields}

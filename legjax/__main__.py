@@ -1,0 +1,5 @@
+import sys
+
+from legjax.cli import main
+
+sys.exit(main())

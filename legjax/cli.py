@@ -1,0 +1,132 @@
+"""``legjax`` command line: sweep, plot, info.
+
+Bad input (missing file, malformed TOML, an unknown key, a bad value) prints one line on
+stderr and exits with status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors: same one-line contract
+        self.exit(EXIT_BAD_INPUT, f"legjax: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="legjax", description="Sweeps of Cruse-style leg coordination models.")
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
+    s = sub.add_parser("sweep", help="run a config-driven sweep and write a density cube")
+    s.add_argument("config", help="TOML config (see docs/config.md)")
+    s.add_argument("-o", "--output", help="cube path (overrides output.path)")
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, value read as TOML (repeatable)")  # fmt: skip
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    pl = sub.add_parser("plot", help="draw a cube like the paper's Fig. 4B1")
+    pl.add_argument("cube")
+    pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
+    i = sub.add_parser("info", help="print what a cube holds")
+    i.add_argument("cube")
+    return p
+
+
+def _sweep(args) -> int:
+    import legjax
+    from legjax import reduce
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = legjax.load_config(args.config, args.overrides)
+    for w in caught:
+        print(f"legjax: warning: {w.message}", file=sys.stderr)
+    out = Path(args.output or cfg.path)
+    if out.is_dir():
+        raise legjax.ConfigError(f"output path {out} is a directory")
+    runs = len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar) * len(cfg.x0)
+    steps = cfg.n_transient + cfg.n_window
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=runs, unit="run", desc="sweep", file=sys.stderr, smoothing=0)
+
+    def progress(done, total):
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    t0 = time.perf_counter()
+    try:
+        ds = legjax.run_sweep(cfg, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    legjax.write_cube(ds, out)
+    wall = time.perf_counter() - t0
+    counts = {n: int((ds["status"].values == k).sum()) for k, n in enumerate(reduce.STATUS)}
+    shown = ", ".join(f"{n} {c}" for n, c in counts.items() if c)
+    print(f"wrote {out}: {runs} runs x {steps} steps ({shown}) in {wall:.1f} s, "
+          f"{2 * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
+    return 0
+
+
+def _plot(args) -> int:
+    import legjax
+    from legjax.io import CubeError
+    from legjax.plot import plot_cube
+
+    ds = legjax.open_cube(args.cube)
+    if "density" not in ds:
+        raise CubeError(f"{args.cube} holds no density variable: not a legjax cube")
+    out = plot_cube(ds, args.output or Path(args.cube).with_suffix(".png"))
+    print(f"wrote {out}")
+    return 0
+
+
+def _info(args) -> int:
+    import legjax
+    from legjax import reduce
+
+    ds = legjax.open_cube(args.cube)
+    print(f"{args.cube}")
+    print("dims: " + ", ".join(f"{d}={n}" for d, n in ds.sizes.items()))
+    for name in ("start", "alpha", "vbar"):
+        if name in ds.coords:
+            v = ds[name].values
+            print(f"  {name}: {len(v)} values" + (f", {v[0]} .. {v[-1]}" if len(v) else ""))
+    print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
+    if "status" in ds:
+        st = ds["status"].values
+        print("status: " + ", ".join(f"{n} {int((st == k).sum())}"
+                                     for k, n in enumerate(reduce.STATUS)))  # fmt: skip
+    for k, v in ds.attrs.items():
+        if k != "config":
+            print(f"  {k}: {v}")
+    if "config" in ds.attrs:
+        print("config:\n" + "\n".join("  " + line for line in ds.attrs["config"].splitlines()))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        from legjax.config import ConfigError
+        from legjax.io import CubeError
+
+        return {"sweep": _sweep, "plot": _plot, "info": _info}[args.verb](args)
+    except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        print(f"legjax: error: {e}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("legjax: interrupted; no output was written", file=sys.stderr)
+        return 130
+    return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,332 @@
+"""Sweep configuration: TOML in, a validated immutable ``Config`` out.
+
+Every key is documented in ``docs/config.md``. Validation happens once, here, with messages
+that name the key and the allowed values; nothing downstream re-checks. Time is measured in
+units where ``v_p = 1`` by default, so ``v_r = -vbar`` and an uncoupled period is
+``D / v_p + D / (vbar v_p)`` (``2 + 2 / vbar`` with the defaults).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import math
+import tomllib
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+STARTS = ("retraction", "protraction")
+METHODS = ("euler",)
+DTYPES = ("float64", "float32")
+PRESETS = ("pair",)
+
+# section -> key -> default (None: required or derived). The defaults are the paper's.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "model": {"iaep": 1.0, "ipep": -1.0, "vp": 1.0, "c": 0.1},
+    "network": {"preset": "pair", "mechanism": 1},
+    "sweep": {
+        "vbar": {"start": 0.1, "stop": 1.0, "num": 50},
+        "alpha": [-0.6],
+        "ic": {"num": 200, "start": ["retraction", "protraction"]},
+    },
+    "integrate": {
+        "method": "euler",
+        "dt": 0.01,
+        "transient": 50.0,
+        "window": 100.0,
+        "dtype": "float64",
+    },
+    "reduce": {"bin_width": 0.0075},
+    "output": {"path": "results/cube.nc"},
+    "run": {"chunk_size": 32768},
+}
+_GRID_KEYS = {"start", "stop", "num"}
+_IC_KEYS = {"num", "start"}
+
+
+class ConfigError(ValueError):
+    """A configuration problem, with a message that names the offending key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A validated sweep configuration (all quantities in config units, v_p = 1 default).
+
+    vbar: (nv,) float, normalized speeds -v_r / v_p.
+    alpha: (na,) float, coupling strengths of ``mechanism`` from L1 to L2.
+    x0: (ni,) float, initial positions of L2, equally spaced in [ipep, iaep].
+    starts: initial velocity families of L2 ("retraction" and/or "protraction").
+    n_transient, n_window: step counts (transient / dt, window / dt).
+    data: the full resolved config as nested dicts (defaults filled in).
+    """
+
+    iaep: float
+    ipep: float
+    vp: float
+    c: float
+    preset: str
+    mechanism: int
+    vbar: np.ndarray
+    alpha: np.ndarray
+    x0: np.ndarray
+    starts: tuple[str, ...]
+    method: str
+    dt: float
+    transient: float
+    window: float
+    dtype: str
+    bin_width: float
+    path: str
+    chunk_size: int
+    n_transient: int
+    n_window: int
+    data: dict = dataclasses.field(repr=False, compare=False)
+
+    @property
+    def D(self) -> float:  # noqa: N802  (the paper's name)
+        """Range of motion |IAEP - IPEP|."""
+        return abs(self.iaep - self.ipep)
+
+    def toml(self) -> str:
+        """The full resolved config as TOML text (stored in every cube)."""
+        return tomli_w.dumps(self.data)
+
+    def hash(self) -> str:
+        """sha256 of the resolved TOML, minus the output path (it names, not defines, a run)."""
+        data = copy.deepcopy(self.data)
+        data.get("output", {}).pop("path", None)
+        return hashlib.sha256(tomli_w.dumps(data).encode()).hexdigest()
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value read as TOML (``10``, ``[0.78, 0.85]``, ``{start=0.1, ...}``, ``"x"``);
+    anything that is not valid TOML is taken as a bare string (so paths need no quotes)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply one ``KEY=VALUE`` with a dotted key, in place."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment!r}: expected KEY=VALUE, e.g. sweep.vbar.num=10")
+    key, text = assignment.split("=", 1)
+    parts = key.strip().split(".")
+    if len(parts) < 2 or not all(parts):
+        raise ConfigError(f"--set {key!r}: expected a dotted key such as integrate.dt")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            where = ".".join(parts[: i + 1])
+            raise ConfigError(f"--set {key}: {where} is {child!r}, not a table")
+        node = child
+    node[parts[-1]] = parse_value(text.strip())
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read, override and validate a TOML config file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except OSError as e:
+        raise ConfigError(f"cannot read config {path}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: malformed TOML: {e}") from None
+    _check_keys(data)
+    data = _with_defaults(data)
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return from_dict(data)
+
+
+def _with_defaults(data: dict) -> dict:
+    full = copy.deepcopy(DEFAULTS)
+    for section, values in data.items():
+        full[section].update(copy.deepcopy(values))
+    return full
+
+
+def from_dict(data: dict) -> Config:
+    """Validate a nested dict (as read from TOML) into a ``Config``."""
+    _check_keys(data)
+    full = _with_defaults(data)
+    m, net, sw = full["model"], full["network"], full["sweep"]
+    integ, red, out, run = (
+        full["integrate"],
+        full["reduce"],
+        full["output"],
+        full["run"],
+    )
+
+    iaep, ipep = _num("model.iaep", m["iaep"]), _num("model.ipep", m["ipep"])
+    vp, c = _num("model.vp", m["vp"]), _num("model.c", m["c"])
+    if not iaep > ipep:
+        raise ConfigError(f"model.iaep ({iaep}) must be greater than model.ipep ({ipep})")
+    if not vp > 0:
+        raise ConfigError(f"model.vp must be > 0 (protraction velocity), got {vp}")
+    if not 0 < c < 1:
+        raise ConfigError(f"model.c must lie in (0, 1) (M2 window, eq. 3), got {c}")
+
+    preset = _choice("network.preset", net["preset"], PRESETS)
+    mechanism = net["mechanism"]
+    if isinstance(mechanism, bool) or mechanism not in (1, 2, 3):
+        raise ConfigError(f"network.mechanism must be 1, 2 or 3, got {mechanism!r}")
+
+    vbar = _grid("sweep.vbar", sw["vbar"])
+    if np.any(vbar <= 0):
+        raise ConfigError(f"sweep.vbar must be > 0 (vbar = -v_r / v_p), got min {vbar.min()}")
+    alpha = _grid("sweep.alpha", sw["alpha"])
+    sign_ok = alpha <= 0 if mechanism == 1 else alpha >= 0
+    if not np.all(sign_ok):
+        want = "<= 0 (M1 delays)" if mechanism == 1 else ">= 0 (M2/M3 advance)"
+        warnings.warn(
+            f"sweep.alpha: the paper takes alpha_{mechanism} {want}; values of the other sign "
+            "are simulated as given",
+            stacklevel=2,
+        )
+    ic = sw["ic"]
+    if not isinstance(ic, dict):
+        raise ConfigError(f"sweep.ic must be a table {{num, start}}, got {ic!r}")
+    _check_subkeys("sweep.ic", ic, _IC_KEYS)
+    num = ic.get("num", DEFAULTS["sweep"]["ic"]["num"])
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise ConfigError(f"sweep.ic.num must be an integer >= 1, got {num!r}")
+    starts = ic.get("start", DEFAULTS["sweep"]["ic"]["start"])
+    if isinstance(starts, str):
+        starts = [starts]
+    if not isinstance(starts, list) or not starts:
+        raise ConfigError(f"sweep.ic.start must be a non-empty list of {STARTS}, got {starts!r}")
+    for s in starts:
+        _choice("sweep.ic.start", s, STARTS)
+    if len(set(starts)) != len(starts):
+        raise ConfigError(f"sweep.ic.start has duplicates: {starts}")
+    full["sweep"]["ic"] = {"num": num, "start": list(starts)}
+
+    method = integ["method"]
+    if method == "exact":
+        raise ConfigError('integrate.method = "exact" is not available yet; allowed: "euler"')
+    method = _choice("integrate.method", method, METHODS)
+    dtype = _choice("integrate.dtype", integ["dtype"], DTYPES)
+    dt = _num("integrate.dt", integ["dt"])
+    transient = _num("integrate.transient", integ["transient"])
+    window = _num("integrate.window", integ["window"])
+    if not dt > 0:
+        raise ConfigError(f"integrate.dt must be > 0, got {dt}")
+    if transient < 0:
+        raise ConfigError(f"integrate.transient must be >= 0, got {transient}")
+    n_transient = _steps("integrate.transient", transient, dt)
+    n_window = _steps("integrate.window", window, dt)
+    D = iaep - ipep
+    longest = D / vp + D / (float(vbar.min()) * vp)
+    if window < longest:
+        raise ConfigError(
+            f"integrate.window = {window} is shorter than one cycle of the slowest run "
+            f"(D/v_p + D/(vbar v_p) = {longest:.4g} at vbar = {vbar.min():g}): no phase "
+            "could be defined"
+        )
+    if 0 < transient < longest:
+        raise ConfigError(
+            f"integrate.transient = {transient} is shorter than one cycle of the slowest run "
+            f"({longest:.4g}); use 0 to measure from t = 0 or at least one cycle"
+        )
+    if mechanism == 2 and float(vbar.max()) * vp * dt >= c * abs(iaep):
+        raise ConfigError(
+            f"integrate.dt = {dt} is too large for the M2 window: a retracting sender moves "
+            f"vbar v_p dt = {vbar.max() * vp * dt:.4g} per step, not less than the window "
+            f"c IAEP = {c * abs(iaep):.4g}, so M2 could be skipped"
+        )
+    if n_transient + n_window >= 2**31 - 1:
+        raise ConfigError("integrate: transient + window needs more than 2^31 steps")
+
+    bin_width = _num("reduce.bin_width", red["bin_width"])
+    if not 0 < bin_width <= 1:
+        raise ConfigError(f"reduce.bin_width must lie in (0, 1], got {bin_width}")
+    path = out["path"]
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
+    chunk = run["chunk_size"]
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ConfigError(f"run.chunk_size must be an integer >= 1 (runs per chunk), got {chunk!r}")
+
+    return Config(
+        iaep=iaep, ipep=ipep, vp=vp, c=c, preset=preset, mechanism=int(mechanism),
+        vbar=vbar, alpha=alpha, x0=np.linspace(ipep, iaep, num), starts=tuple(starts),
+        method=method, dt=dt, transient=transient, window=window, dtype=dtype,
+        bin_width=bin_width, path=path, chunk_size=chunk, n_transient=n_transient,
+        n_window=n_window, data=full,
+    )  # fmt: skip
+
+
+def _check_keys(data: dict) -> None:
+    for section, values in data.items():
+        if section not in DEFAULTS:
+            raise ConfigError(
+                f"unknown section [{section}]; allowed: {', '.join(sorted(DEFAULTS))}"
+            )
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{section}] must be a table, got {values!r}")
+        _check_subkeys(section, values, DEFAULTS[section])
+
+
+def _check_subkeys(where: str, values: dict, allowed) -> None:
+    for key in values:
+        if key not in allowed:
+            raise ConfigError(
+                f"unknown key {where}.{key}; allowed in {where}: {', '.join(sorted(allowed))}"
+            )
+
+
+def _num(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{key} must be finite, got {value!r}")
+    return float(value)
+
+
+def _choice(key: str, value: Any, allowed: tuple) -> Any:
+    if value not in allowed:
+        shown = ", ".join(repr(a) for a in allowed)
+        raise ConfigError(f"{key} = {value!r} is not allowed; allowed: {shown}")
+    return value
+
+
+def _grid(key: str, value: Any) -> np.ndarray:
+    """``{start, stop, num}`` (inclusive, equally spaced), a list, or a single number."""
+    if isinstance(value, dict):
+        _check_subkeys(key, value, _GRID_KEYS)
+        missing = _GRID_KEYS - set(value)
+        if missing:
+            raise ConfigError(f"{key} needs {{start, stop, num}}; missing {sorted(missing)}")
+        num = value["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise ConfigError(f"{key}.num must be an integer >= 1, got {num!r}")
+        start = _num(f"{key}.start", value["start"])
+        stop = _num(f"{key}.stop", value["stop"])
+        return np.linspace(start, stop, num)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value]
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{key} must be a list of numbers or {{start, stop, num}}, got {value!r}")
+    arr = np.array([_num(f"{key}[{i}]", v) for i, v in enumerate(value)])
+    if len(np.unique(arr)) != len(arr):
+        raise ConfigError(f"{key} has duplicate values: {value}")
+    return arr
+
+
+def _steps(key: str, duration: float, dt: float) -> int:
+    n = duration / dt
+    if abs(n - round(n)) > 1e-6 * max(1.0, n):
+        raise ConfigError(f"{key} = {duration} is not a whole number of steps of dt = {dt}")
+    return int(round(n))

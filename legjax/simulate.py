@@ -349,3 +349,29 @@ def run_chunks(
         if progress is not None:
             progress(hi, runs)
     return {f: np.concatenate([getattr(p, f) for p in parts]) for f in RunResult._fields}
+
+
+def onset_steps(state: LegState, params: StepParams, n_steps: int, max_onsets: int) -> np.ndarray:
+    """Diagnostic: step indices of the first ``max_onsets`` protraction onsets of every leg.
+
+    Runs the same ``model.step`` for ``n_steps`` steps, storing the per-step onset flags (so
+    memory grows with ``runs * n_steps``: for tests and small checks, not sweeps).
+    state, params: batched with a leading run axis. Returns (runs, legs, max_onsets) int64,
+    padded with -1.
+    """
+
+    def one(s, q):
+        def body(c, _):
+            c, on, _ = step(c, q)
+            return c, on
+
+        return jax.lax.scan(body, s, None, length=n_steps)[1]
+
+    flags = np.asarray(jax.jit(jax.vmap(one))(state, params))  # (runs, steps, legs)
+    runs, _, legs = flags.shape
+    out = np.full((runs, legs, max_onsets), -1, np.int64)
+    for r in range(runs):
+        for leg in range(legs):
+            idx = np.flatnonzero(flags[r, :, leg])[:max_onsets]
+            out[r, leg, : len(idx)] = idx
+    return out

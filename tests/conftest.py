@@ -1,0 +1,34 @@
+"""Shared test helpers: strict float64 JAX, tolerances in one place, small configs."""
+
+import numpy as np
+import pytest
+
+import legjax  # noqa: F401  (enables x64 and the host devices before jax is used)
+from legjax import config, simulate
+
+BIN = 0.0075  # the paper's bin width
+
+
+def circ_allclose(a, b, atol):
+    """Phases equal modulo 1 within ``atol`` (NaNs must match)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    same_nan = np.isnan(a) == np.isnan(b)
+    d = np.abs(np.mod(a - b + 0.5, 1.0) - 0.5)
+    return bool(np.all(same_nan) and np.all(np.where(np.isnan(a), 0, d) <= atol))
+
+
+def small_cfg(**sections):
+    """A validated Config with small defaults, overridden per section."""
+    base = {
+        "sweep": {"vbar": [0.3, 0.6, 0.9], "alpha": [-0.6], "ic": {"num": 9}},
+        "integrate": {"transient": 30.0, "window": 60.0},
+    }
+    for sec, vals in sections.items():
+        base.setdefault(sec, {}).update(vals)
+    return config.from_dict(base)
+
+
+@pytest.fixture
+def pair_runs():
+    """(state, params, shape) of a small M1 grid."""
+    return simulate.pair_grid(small_cfg())

@@ -75,3 +75,23 @@ def test_m1_protraction_starts_are_the_identity_map():
     phase = ds["phase"].values.ravel()
     inner = (x > -0.95) & (x < 0.95)  # away from the wrap-around at phase 0
     assert circ_allclose(phase[inner], expected[inner], atol=4 * BIN)
+
+
+def test_m1_deviation_from_eq10_shrinks_with_dt():
+    """The Euler bias against eq. 10 is a discretisation error: dt / 10 cuts it at least 4x
+    (measured: max |phi - eq. 10| = 0.0068 at dt = 0.01, 0.00068 at dt = 0.001)."""
+    v, a = 0.9, -0.5
+    worst = {}
+    for dt, steps in ((0.01, (5000, 10000)), (0.001, (50000, 100000))):
+        cfg = config.from_dict(
+            {
+                "network": {"mechanism": 1},
+                "sweep": {"vbar": [v], "alpha": [a], "ic": {"num": 101, "start": ["retraction"]}},
+                "integrate": {"dt": dt, "transient": steps[0] * dt, "window": steps[1] * dt},
+            }
+        )
+        ds = legjax.run_sweep(cfg)
+        d = np.mod(ds["phase"].values.ravel() - phi_r_eq10(ds["x0"].values, v, a) + 0.5, 1) - 0.5
+        worst[dt] = np.abs(d).max()
+    assert worst[0.01] > 0
+    assert worst[0.001] <= 0.25 * worst[0.01]

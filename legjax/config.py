@@ -43,7 +43,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "reduce": {"bin_width": 0.0075},
     "output": {"path": "results/cube.nc"},
-    "run": {"chunk_size": 32768},
+    "run": {"chunk_size": 4096},
 }
 _GRID_KEYS = {"start", "stop", "num"}
 _IC_KEYS = {"num", "start"}

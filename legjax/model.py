@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 MECHANISMS = (1, 2, 3)
 
@@ -65,8 +66,6 @@ def coupling_pattern(alpha) -> tuple[tuple[int, int, int], ...]:
 
     alpha: (..., 3, legs, legs) concrete array (numpy or jax).
     """
-    import numpy as np
-
     a = np.asarray(alpha)
     nz = np.any(a != 0, axis=tuple(range(a.ndim - 3)))
     return tuple((int(k), int(j), int(i)) for k, j, i in zip(*np.nonzero(nz), strict=False))
@@ -79,14 +78,13 @@ def mechanism_output(k: int, state: LegState, p: StepParams, j: int) -> jax.Arra
     (1 - c) IAEP <= x <= IAEP (clock-free, eq. 3); M3 = (IAEP - x) / D while retracting.
     """
     x, prot = state.x[j], state.prot[j]
-    one = jnp.ones_like(x)
     if k == 0:
-        return jnp.where(prot, one, 0.0 * one)
+        return prot.astype(x.dtype)
     if k == 1:
         inside = ((1.0 - p.c) * p.iaep <= x) & (x <= p.iaep)
-        return jnp.where(~prot & inside, one, 0.0 * one)
+        return (~prot & inside).astype(x.dtype)
     if k == 2:
-        return jnp.where(prot, 0.0 * one, (p.iaep - x) / abs(p.iaep - p.ipep))
+        return jnp.where(prot, jnp.zeros_like(x), (p.iaep - x) / abs(p.iaep - p.ipep))
     raise ValueError(f"mechanism index k={k} not in 0..2")
 
 

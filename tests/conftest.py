@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import legjax  # noqa: F401  (enables x64 and the host devices before jax is used)
-from legjax import config, simulate
+from legjax import config, reduce, simulate
 
 BIN = 0.0075  # the paper's bin width
 
@@ -13,7 +13,7 @@ def circ_allclose(a, b, atol):
     """Phases equal modulo 1 within ``atol`` (NaNs must match)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     same_nan = np.isnan(a) == np.isnan(b)
-    d = np.abs(np.mod(a - b + 0.5, 1.0) - 0.5)
+    d = np.abs(reduce.circ_distance(a, b))
     return bool(np.all(same_nan) and np.all(np.where(np.isnan(a), 0, d) <= atol))
 
 

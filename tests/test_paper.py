@@ -5,7 +5,7 @@ import pytest
 from conftest import BIN, circ_allclose
 
 import legjax
-from legjax import config
+from legjax import config, reduce
 
 
 def phi_r_eq10(x, v, a):
@@ -91,7 +91,7 @@ def test_m1_deviation_from_eq10_shrinks_with_dt():
             }
         )
         ds = legjax.run_sweep(cfg)
-        d = np.mod(ds["phase"].values.ravel() - phi_r_eq10(ds["x0"].values, v, a) + 0.5, 1) - 0.5
+        d = reduce.circ_distance(ds["phase"].values.ravel(), phi_r_eq10(ds["x0"].values, v, a))
         worst[dt] = np.abs(d).max()
     assert worst[0.01] > 0
     assert worst[0.001] <= 0.25 * worst[0.01]

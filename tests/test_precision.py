@@ -11,7 +11,7 @@ two precisions then take different Euler periods, and the neutrally stable phase
 import numpy as np
 from conftest import BIN, small_cfg
 
-from legjax import simulate
+from legjax import reduce, simulate
 
 DT = 0.0093  # incommensurate with D / v_p (215.05 steps): no switch sits on a knife edge
 
@@ -35,7 +35,7 @@ def test_float32_matches_float64_within_a_bin_for_99_percent_of_runs():
             )  # fmt: skip
             assert out["phase"].dtype == np.dtype(dtype)
             res[dtype] = out["phase"].astype(float)
-        d = np.abs(np.mod(res["float32"] - res["float64"] + 0.5, 1.0) - 0.5)
+        d = np.abs(reduce.circ_distance(res["float32"], res["float64"]))
         both = ~np.isnan(d)
         agree += int(np.sum(d[both] <= BIN))
         total += d.size

@@ -36,10 +36,8 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
     dims = ("start", "alpha", "vbar", "ic")
 
     def grid(name):
-        a = results[name]
-        if a.ndim == 2 and name not in ("x", "prot", "onsets", "last_onset"):
-            a = a[:, 0]
-        return a.reshape(shape)
+        a = results[name]  # per phased-leg fields are (runs, 1) for a pair
+        return (a[:, 0] if a.ndim == 2 else a).reshape(shape)
 
     phase, cycles = grid("phase"), grid("cycles")
     finite = np.isfinite(results["x"]).all(axis=1).reshape(shape)

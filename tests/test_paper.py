@@ -5,24 +5,12 @@ import pytest
 from conftest import BIN, circ_allclose
 
 import legjax
-from legjax import config, reduce
+from legjax import config, paper, reduce
 
 
 def phi_r_eq10(x, v, a):
-    """Eq. 10 of Calvitti & Beer (2000): phi_r*(x) for M1 in region II (IAEP = 1, IPEP = -1)."""
-    x = np.asarray(x, float)
-    b1, b2, b3, b4 = (a + 2) * v + 2 * a - 1, (a + 2) * v + a - 1, 2 * v + a - 1, 2 * v - 1
-    den = 2 * v + 2
-    return np.select(
-        [x <= b1, x <= b2, x <= b3, x <= b4],
-        [
-            (x - 2 * a * v - 2 * a + 1) / den,
-            (-v * x + (a + 2) * v**2 + (a + 1) * v) / den,
-            (x - a * v - a + 1) / den,
-            (-v * x + 2 * v**2 + v) / den,
-        ],
-        (x + 1) / den,
-    )
+    """Eq. 10 (``legjax.paper``), held against ``legjax.theory`` in tests/test_theory.py."""
+    return paper.eq10_phi_r_star(x, v, a)
 
 
 def test_eq10_is_continuous_and_spans_eq11_support():

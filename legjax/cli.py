@@ -1,4 +1,4 @@
-"""``legjax`` command line: sweep, plot, info.
+"""``legjax`` command line: sweep, plot, info, compare.
 
 Bad input (missing file, malformed TOML, an unknown key, a bad value) prints one line on
 stderr and exits with status 2, never a traceback.
@@ -34,6 +34,12 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
+    c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
+    c.add_argument("a", metavar="A.nc")
+    c.add_argument("b", metavar="B.nc")
+    c.add_argument("-o", "--output", help="also write a Fig. 4 B1|B2-style PNG (default: none)")
+    c.add_argument("--start", help="start family of the figure (default: the first common)")
+    c.add_argument("--alpha", type=float, help="alpha of the figure (default: the first common)")
     return p
 
 
@@ -113,13 +119,26 @@ def _info(args) -> int:
     return 0
 
 
+def _compare(args) -> int:
+    import legjax
+    from legjax import compare
+
+    a, b = legjax.open_cube(args.a), legjax.open_cube(args.b)
+    print(compare.table(compare.distances(a, b)))
+    if args.output:
+        out = compare.plot_side_by_side(a, b, args.output, start=args.start, alpha=args.alpha)
+        print(f"wrote {out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         from legjax.config import ConfigError
         from legjax.io import CubeError
 
-        return {"sweep": _sweep, "plot": _plot, "info": _info}[args.verb](args)
+        verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare}
+        return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:

@@ -200,8 +200,8 @@ def test_m2_multiple_stepping_boundary_sign_misprint(v):
     b = 2 - c / (v + 1)
 
     def bounces(a):
-        return max(sum(s in ("s2", "s3") for s in p.sequence[0])
-                   for s0 in theory.STARTS for p in theory.first_return(2, v, a, s0).pieces)  # fmt: skip
+        maps = [theory.first_return(2, v, a, s0) for s0 in theory.STARTS]
+        return max(sum(s in ("s2", "s3") for s in p.sequence[0]) for m in maps for p in m.pieces)
 
     assert bounces(b - eps) == 1 and bounces(b + eps) >= 2
     assert paper.m2_region_boundaries(v, c=c)["multiple stepping D+IAEP c/(vbar+1)"] > 2

@@ -400,7 +400,9 @@ def density(mechanism, vbar, alpha, start: str, **kw) -> Density:
         if p.status not in ("finite", "limit") or p.onsets != 1 or p.chatter:
             undefined += m
             continue
-        f0, f1 = (np.array([float(p.onset_time.at(v)) for v in (p.lo, p.hi)]) / T1) % 1.0
+        # interior onsets lie in [0, T1); an end of the piece may sit on T1 itself, so the
+        # ends are clipped to [0, 1], not wrapped (a wrap would flip the whole interval)
+        f0, f1 = np.clip([float(p.onset_time.at(v)) / T1 for v in (p.lo, p.hi)], 0.0, 1.0)
         if abs(f1 - f0) <= TOL:
             atoms.append((0.5 * (f0 + f1), m))
         else:

@@ -315,3 +315,30 @@ def test_chatter_terminates():
     # the asymptotic state avoids the window where the PEP is above the AEP
     d = theory.density(2, 0.5, 2.5, "retraction", n_max=20)
     assert abs(d.continuous[:, 2].sum() + d.atoms[:, 1].sum() + d.undefined - 1) < 1e-12
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    case=st.sampled_from([(1, -1.5, -0.1), (2, 0.05, 0.5), (3, 0.1, 0.6)]),
+    v=st.floats(0.3, 1.0),
+    u=st.floats(0.0, 1.0),
+    start=st.sampled_from(theory.STARTS),
+)
+def test_density_matches_histogram_of_phi_star(case, v, u, start):
+    """The change of variables (exact per piece, atoms included) against a plain histogram of
+    phi*(x) on 20001 equally spaced x: the two must be the same distribution."""
+    from legjax import compare
+
+    mech, lo, hi = case
+    a = lo + u * (hi - lo)
+    d = theory.density(mech, v, a, start)
+    x = np.linspace(-1, 1, 20001)
+    ph = theory.phi_star(mech, v, a, start)(x)
+    assert abs(np.mean(np.isnan(ph)) - d.undefined) < 1e-3
+    if np.all(np.isnan(ph)):
+        return
+    bw = 0.0075
+    edges = np.arange(0, 1 + bw, bw)
+    hist, _ = np.histogram(ph[~np.isnan(ph)], bins=edges[: len(d.binned(bw)) + 1])
+    w1 = compare.circular_w1(hist / (hist.sum() * bw), d.binned(bw), bw)
+    assert w1 < 2 * bw

@@ -1,4 +1,4 @@
-"""``legjax`` command line: sweep, plot, info, compare.
+"""``legjax`` command line: sweep, theory, plot, info, compare, figure.
 
 Bad input (missing file, malformed TOML, an unknown key, a bad value) prints one line on
 stderr and exits with status 2, never a traceback.
@@ -7,6 +7,7 @@ stderr and exits with status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 import warnings
@@ -32,6 +33,12 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="draw a cube like the paper's Fig. 4B1")
     pl.add_argument("cube")
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
+    t = sub.add_parser("theory", help="theoretical densities p(phi*) with a sweep's schema")
+    t.add_argument("config", help="TOML config (the sweep's; see docs/config.md)")
+    t.add_argument("-o", "--output", help="cube path (default: output.path with -theory.nc)")
+    t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, value read as TOML (repeatable)")  # fmt: skip
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
     c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
@@ -40,21 +47,90 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", help="also write a Fig. 4 B1|B2-style PNG (default: none)")
     c.add_argument("--start", help="start family of the figure (default: the first common)")
     c.add_argument("--alpha", type=float, help="alpha of the figure (default: the first common)")
+    _add_figure(sub)
     return p
 
 
-def _sweep(args) -> int:
+def _numbers(kind):
+    """argparse type: "1" -> 1, "1,2" -> (1, 2) (a combination of mechanisms / strengths)."""
+
+    what = {int: "an integer", float: "a number"}[kind]
+
+    def parse(text: str):
+        try:
+            vals = tuple(kind(v) for v in text.split(","))
+        except ValueError:
+            msg = f"not {what} or a comma-separated list of them: {text!r}"
+            raise argparse.ArgumentTypeError(msg) from None
+        return vals[0] if len(vals) == 1 else vals
+
+    return parse
+
+
+def _add_figure(sub) -> None:
+    """``legjax figure NAME ...``: one sub-command per paper figure drawn from the theory."""
+    f = sub.add_parser("figure", help="draw a paper figure from the theory (fig3)")
+    figs = f.add_subparsers(dest="figure", required=True, metavar="NAME")
+    f3 = figs.add_parser("fig3", help="Fig. 3 A-E: trajectories, Sigma, Sigma*, phi*, p(phi*)")
+    f3.add_argument("--mechanism", type=_numbers(int), default=1,
+                    help="1, 2, 3 or a combination such as 1,2 (default: 1)")  # fmt: skip
+    f3.add_argument("--vbar", type=float, default=0.9, help="normalized speed (default: 0.9)")
+    f3.add_argument("--alpha", type=_numbers(float), default=-0.5,
+                    help="one strength per mechanism, e.g. -0.5,0.25 (default: -0.5)")  # fmt: skip
+    f3.add_argument("--start", choices=("retraction", "protraction"), default="retraction")
+    f3.add_argument("-o", "--output", help="PNG path (default: fig3_<parameters>.png)")
+    # argparse < 3.13 takes "-0.5,0.25" for an option (not a negative number by its regex);
+    # read anything that starts with "-digit" or "-.digit" as a value, as 3.13 does
+    f3._negative_number_matcher = re.compile(r"^-\.?\d")
+
+
+def _load(args, default_out=lambda p: p):
+    """The validated config (warnings printed as one line each) and the output path."""
     import legjax
-    from legjax import reduce
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = legjax.load_config(args.config, args.overrides)
     for w in caught:
         print(f"legjax: warning: {w.message}", file=sys.stderr)
-    out = Path(args.output or cfg.path)
+    out = Path(args.output or default_out(Path(cfg.path)))
     if out.is_dir():
         raise legjax.ConfigError(f"output path {out} is a directory")
+    return cfg, out
+
+
+def _bar(args, total: int, desc: str):
+    if args.quiet:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="slice" if desc == "theory" else "run", desc=desc,
+                file=sys.stderr, smoothing=0)  # fmt: skip
+
+
+def _theory(args) -> int:
+    import legjax
+    from legjax.theory_cube import run_theory
+
+    cfg, out = _load(args, lambda p: p.with_name(p.stem + "-theory.nc"))
+    bar = _bar(args, len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar), "theory")
+    t0 = time.perf_counter()
+    try:
+        ds = run_theory(cfg, progress=(lambda d, t: bar.update(d - bar.n)) if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    legjax.write_cube(ds, out)
+    print(f"wrote {out}: {ds.sizes['vbar'] * ds.sizes['alpha'] * ds.sizes['start']} slices "
+          f"in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+    return 0
+
+
+def _sweep(args) -> int:
+    import legjax
+    from legjax import reduce
+
+    cfg, out = _load(args)
     runs = len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar) * len(cfg.x0)
     steps = cfg.n_transient + cfg.n_window
     bar = None
@@ -131,13 +207,31 @@ def _compare(args) -> int:
     return 0
 
 
+def _figure(args) -> int:
+    from legjax import figures
+
+    def tag(v):
+        return "+".join(f"{x:g}" for x in (v if isinstance(v, tuple) else (v,)))
+
+    name = f"fig3_M{tag(args.mechanism)}_vbar{args.vbar:g}_alpha{tag(args.alpha)}_{args.start}"
+    try:  # theory rejects bad parameters with ValueError: bad input, not a crash
+        out = figures.fig3(args.mechanism, args.vbar, args.alpha, args.start,
+                           out=args.output or f"{name}.png")  # fmt: skip
+    except ValueError as e:
+        print(f"legjax: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         from legjax.config import ConfigError
         from legjax.io import CubeError
 
-        verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare}
+        verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare,
+                 "theory": _theory, "figure": _figure}  # fmt: skip
         return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)

@@ -135,7 +135,9 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events) -> Piece:
         if detect and delta <= TOL:
             status, n_it = "limit", k
             break
-        if detect:
+        # a fixed point with a multiplier near -1 returns to within TOL of its state two
+        # cycles back long before one cycle back: only a clear period-1 motion is periodic
+        if detect and delta > 1e-6:
             for p in range(2, min(8, len(states)) + 1):
                 if _delta(new, states[-p], orc.lo, orc.hi) <= (0 if exact else TOL):
                     status, n_it, q = "periodic", p, sum(onsets_hist[-p:])
@@ -327,7 +329,7 @@ class Asymptotic(PiecewiseMap):
         return self._field(x, get, np.nan)
 
 
-def asymptotic(mechanism, vbar, alpha, start: str, *, n_max: int = 200, max_events: int = 64,
+def asymptotic(mechanism, vbar, alpha, start: str, *, n_max: int = 400, max_events: int = 64,
                max_pieces: int = 4096, **geom) -> Asymptotic:  # fmt: skip
     """Iterate until every piece is fixed (finite), converged to TOL (limit), periodic (period
     <= 8) or ``n_max`` cycles have run."""

@@ -342,3 +342,11 @@ def test_density_matches_histogram_of_phi_star(case, v, u, start):
     hist, _ = np.histogram(ph[~np.isnan(ph)], bins=edges[: len(d.binned(bw)) + 1])
     w1 = compare.circular_w1(hist / (hist.sum() * bw), d.binned(bw), bw)
     assert w1 < 2 * bw
+
+
+def test_negative_multiplier_fixed_point_is_a_limit_not_a_two_cycle():
+    """M1 + M2 at (0.9; -0.5, 0.25): most retraction starts converge to x = 0.8 with
+    multiplier -0.9, always with the onset at L1's switch (phase v/(v+1)): one atom."""
+    d = theory.density((1, 2), V, (A, 0.25), "retraction")
+    assert d.undefined == 0 and len(d.atoms) == 1
+    assert abs(d.atoms[0, 0] - V / (V + 1)) < 1e-9 and abs(d.atoms[0, 1] - 0.7888888889) < 1e-6

@@ -21,7 +21,7 @@ import numpy as np
 import tomli_w
 
 STARTS = ("retraction", "protraction")
-METHODS = ("euler",)
+METHODS = ("euler", "exact")
 DTYPES = ("float64", "float32")
 PRESETS = ("pair",)
 
@@ -45,6 +45,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "output": {"path": "results/cube.nc"},
     "run": {"chunk_size": 4096},
 }
+# Optional keys: accepted and validated, but only written into the resolved config (and so the
+# hash) where they matter or where the user set them, so adding one leaves existing hashes as
+# they were. section -> key -> default.
+OPTIONAL: dict[str, dict[str, Any]] = {"integrate": {"max_events": 64}}
 _GRID_KEYS = {"start", "stop", "num"}
 _IC_KEYS = {"num", "start"}
 
@@ -61,7 +65,10 @@ class Config:
     alpha: (na,) float, coupling strengths of ``mechanism`` from L1 to L2.
     x0: (ni,) float, initial positions of L2, equally spaced in [ipep, iaep].
     starts: initial velocity families of L2 ("retraction" and/or "protraction").
-    n_transient, n_window: step counts (transient / dt, window / dt).
+    n_transient, n_window: step counts (transient / dt, window / dt). For the exact method
+        they are only nominal (rounded; what an Euler run at ``dt`` would take).
+    max_events: switches per cycle the exact engine processes before handling the rest of
+        the cycle as chatter (``docs/exact-spec.md``); unused by Euler.
     data: the full resolved config as nested dicts (defaults filled in).
     """
 
@@ -85,6 +92,7 @@ class Config:
     chunk_size: int
     n_transient: int
     n_window: int
+    max_events: int
     data: dict = dataclasses.field(repr=False, compare=False)
 
     @property
@@ -213,10 +221,13 @@ def from_dict(data: dict) -> Config:
         raise ConfigError(f"sweep.ic.start has duplicates: {starts}")
     full["sweep"]["ic"] = {"num": num, "start": list(starts)}
 
-    method = integ["method"]
-    if method == "exact":
-        raise ConfigError('integrate.method = "exact" is not available yet; allowed: "euler"')
-    method = _choice("integrate.method", method, METHODS)
+    method = _choice("integrate.method", integ["method"], METHODS)
+    exact = method == "exact"
+    if exact:  # recorded in the exact cube's config; Euler configs keep their old hashes
+        integ.setdefault("max_events", OPTIONAL["integrate"]["max_events"])
+    max_events = integ.get("max_events", OPTIONAL["integrate"]["max_events"])
+    if isinstance(max_events, bool) or not isinstance(max_events, int) or max_events < 1:
+        raise ConfigError(f"integrate.max_events must be an integer >= 1, got {max_events!r}")
     dtype = _choice("integrate.dtype", integ["dtype"], DTYPES)
     dt = _num("integrate.dt", integ["dt"])
     transient = _num("integrate.transient", integ["transient"])
@@ -225,8 +236,10 @@ def from_dict(data: dict) -> Config:
         raise ConfigError(f"integrate.dt must be > 0, got {dt}")
     if transient < 0:
         raise ConfigError(f"integrate.transient must be >= 0, got {transient}")
-    n_transient = _steps("integrate.transient", transient, dt)
-    n_window = _steps("integrate.window", window, dt)
+    # The exact engine has no step: durations need not be whole steps, and its step counts
+    # are only nominal.
+    n_transient = round(transient / dt) if exact else _steps("integrate.transient", transient, dt)
+    n_window = round(window / dt) if exact else _steps("integrate.window", window, dt)
     D = iaep - ipep
     longest = D / vp + D / (float(vbar.min()) * vp)
     if window < longest:
@@ -240,13 +253,13 @@ def from_dict(data: dict) -> Config:
             f"integrate.transient = {transient} is shorter than one cycle of the slowest run "
             f"({longest:.4g}); use 0 to measure from t = 0 or at least one cycle"
         )
-    if mechanism == 2 and float(vbar.max()) * vp * dt >= c * abs(iaep):
+    if not exact and mechanism == 2 and float(vbar.max()) * vp * dt >= c * abs(iaep):
         raise ConfigError(
             f"integrate.dt = {dt} is too large for the M2 window: a retracting sender moves "
             f"vbar v_p dt = {vbar.max() * vp * dt:.4g} per step, not less than the window "
             f"c IAEP = {c * abs(iaep):.4g}, so M2 could be skipped"
         )
-    if n_transient + n_window >= 2**31 - 1:
+    if not exact and n_transient + n_window >= 2**31 - 1:
         raise ConfigError("integrate: transient + window needs more than 2^31 steps")
 
     bin_width = _num("reduce.bin_width", red["bin_width"])
@@ -264,7 +277,7 @@ def from_dict(data: dict) -> Config:
         vbar=vbar, alpha=alpha, x0=np.linspace(ipep, iaep, num), starts=tuple(starts),
         method=method, dt=dt, transient=transient, window=window, dtype=dtype,
         bin_width=bin_width, path=path, chunk_size=chunk, n_transient=n_transient,
-        n_window=n_window, data=full,
+        n_window=n_window, max_events=max_events, data=full,
     )  # fmt: skip
 
 
@@ -276,7 +289,7 @@ def _check_keys(data: dict) -> None:
             )
         if not isinstance(values, dict):
             raise ConfigError(f"[{section}] must be a table, got {values!r}")
-        _check_subkeys(section, values, DEFAULTS[section])
+        _check_subkeys(section, values, {**DEFAULTS[section], **OPTIONAL.get(section, {})})
 
 
 def _check_subkeys(where: str, values: dict, allowed) -> None:

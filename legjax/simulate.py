@@ -168,6 +168,18 @@ def _decode(acc: PhaseAcc, hist, base, nbits: int, ref: int, phased) -> PhaseAcc
     )
 
 
+def circular_summary(s_cos, s_sin, cycles) -> tuple[jax.Array, jax.Array]:
+    """Circular mean phase in [0, 1) and mean resultant length from the sums of
+    ``cos(2 pi phi)``, ``sin(2 pi phi)`` over ``cycles`` defined cycles (any equal shapes);
+    both NaN where ``cycles == 0`` (``docs/euler-spec.md``)."""
+    none = cycles == 0
+    phase = jnp.mod(jnp.arctan2(s_sin, s_cos) / (2 * math.pi), 1.0)
+    # mod can round a tiny negative angle up to exactly 1.0; phases live in [0, 1).
+    phase = jnp.where(phase >= 1.0, 0.0, phase)
+    resultant = jnp.hypot(s_cos, s_sin) / jnp.maximum(cycles, 1).astype(s_cos.dtype)
+    return jnp.where(none, jnp.nan, phase), jnp.where(none, jnp.nan, resultant)
+
+
 def run_one(
     state: LegState,
     p: StepParams,
@@ -220,14 +232,10 @@ def run_one(
         carry = run_block(carry, rest)
     x, prot, acc, _ = carry
 
-    none = acc.cycles == 0
-    phase = jnp.mod(jnp.arctan2(acc.s_sin, acc.s_cos) / (2 * math.pi), 1.0)
-    # mod can round a tiny negative angle up to exactly 1.0; phases live in [0, 1).
-    phase = jnp.where(phase >= 1.0, 0.0, phase)
-    resultant = jnp.hypot(acc.s_cos, acc.s_sin) / jnp.maximum(acc.cycles, 1).astype(dtype)
+    phase, resultant = circular_summary(acc.s_cos, acc.s_sin, acc.cycles)
     return RunResult(
-        phase=jnp.where(none, jnp.nan, phase),
-        resultant=jnp.where(none, jnp.nan, resultant),
+        phase=phase,
+        resultant=resultant,
         cycles=acc.cycles,
         undefined=acc.undefined,
         onsets=acc.onsets,
@@ -259,21 +267,40 @@ def run_batch(
 _CACHE: dict = {}
 
 
+def sharded_jit(fn, *, independent: bool = False):
+    """``jax.jit(fn)`` with every argument and result sharded over all local devices along
+    its leading (run) axis; a plain ``jax.jit`` on one device. Shared by the Euler and the
+    exact engine (``legjax.exact``).
+
+    independent: run ``fn`` on each device's rows separately (``jax.shard_map``), for a
+    ``fn`` whose runs do not interact. That matters for data-dependent loops: a vmapped
+    ``lax.while_loop`` partitioned by XLA's SPMD pass tests its condition over all devices
+    (a cross-device reduction every iteration), while under ``shard_map`` each device loops
+    only as long as its own rows need.
+    """
+    devices = jax.local_devices()
+    if len(devices) == 1:
+        return jax.jit(fn)
+    mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
+    spec = jax.sharding.PartitionSpec("runs")
+    if independent:
+        # check_vma=False: fn uses no collectives, and its loops start from constants (a
+        # zero time, zero counts) that the replication checker would otherwise reject.
+        mapped = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+        return jax.jit(mapped)
+    shard = jax.sharding.NamedSharding(mesh, spec)
+    return jax.jit(fn, in_shardings=shard, out_shardings=shard)
+
+
 def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 1):
     """A jitted ``run_batch`` for the given static settings, sharded over all local devices
     along the run axis (a no-op on one device). Cached per setting."""
     key = (n_transient, n_window, ref, unroll)
     if key not in _CACHE:
-        devices = jax.local_devices()
         fn = lambda s, q: run_batch(  # noqa: E731
             s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
         )
-        if len(devices) > 1:
-            mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
-            shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
-            _CACHE[key] = jax.jit(fn, in_shardings=shard, out_shardings=shard)
-        else:
-            _CACHE[key] = jax.jit(fn)
+        _CACHE[key] = sharded_jit(fn)
     return _CACHE[key]
 
 
@@ -319,6 +346,30 @@ def _take(tree, lo: int, hi: int, size: int):
     return jax.tree_util.tree_map(cut, tree)
 
 
+def map_chunks(fn, args: tuple, *, chunk_size: int, progress=None) -> dict[str, np.ndarray]:
+    """``fn(*args)`` over row chunks of at most ``chunk_size`` runs, results concatenated.
+
+    args: pytrees whose array leaves share a leading run axis. fn: a batched function of
+    them (typically from ``sharded_jit``) returning a NamedTuple of arrays with that run axis.
+    The chunk is rounded up to a multiple of the local device count (so it shards evenly) and
+    the last chunk is padded to the same size (so ``fn`` compiles once).
+    ``progress(done_runs, total_runs)`` is called after each chunk. Returns the NamedTuple's
+    fields as numpy arrays with a leading run axis.
+    """
+    runs = jax.tree_util.tree_leaves(args)[0].shape[0]
+    ndev = len(jax.local_devices())
+    size = min(chunk_size, runs)
+    size = -(-size // ndev) * ndev
+    parts = []
+    for lo in range(0, runs, size):
+        hi = min(lo + size, runs)
+        out = jax.device_get(fn(*_take(args, lo, hi, size)))
+        parts.append(jax.tree_util.tree_map(lambda a, n=hi - lo: np.asarray(a)[:n], out))
+        if progress is not None:
+            progress(hi, runs)
+    return {f: np.concatenate([getattr(p, f) for p in parts]) for f in parts[0]._fields}
+
+
 def run_chunks(
     state: LegState,
     params: StepParams,
@@ -335,20 +386,8 @@ def run_chunks(
     devices. ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
     ``RunResult`` fields as numpy arrays with a leading run axis.
     """
-    runs = state.x.shape[0]
-    ndev = len(jax.local_devices())
-    size = min(chunk_size, runs)
-    size = -(-size // ndev) * ndev
     fn = compiled_batch(n_transient, n_window, ref)
-    parts: list[RunResult] = []
-    for lo in range(0, runs, size):
-        hi = min(lo + size, runs)
-        s, q = _take((state, params), lo, hi, size)
-        out = jax.device_get(fn(s, q))
-        parts.append(jax.tree_util.tree_map(lambda a, n=hi - lo: np.asarray(a)[:n], out))
-        if progress is not None:
-            progress(hi, runs)
-    return {f: np.concatenate([getattr(p, f) for p in parts]) for f in RunResult._fields}
+    return map_chunks(fn, (state, params), chunk_size=chunk_size, progress=progress)
 
 
 def onset_steps(state: LegState, params: StepParams, n_steps: int, max_onsets: int) -> np.ndarray:

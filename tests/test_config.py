@@ -20,7 +20,7 @@ def test_defaults_are_the_papers_protocol():
         ({"integrat": {}}, "integrat"),
         ({"integrate": {"dt": "0.01"}}, "integrate.dt"),
         ({"integrate": {"method": "rk4"}}, "integrate.method"),
-        ({"integrate": {"method": "exact"}}, "integrate.method"),
+        ({"integrate": {"method": "exact", "max_events": 0}}, "integrate.max_events"),
         ({"integrate": {"dtype": "float16"}}, "integrate.dtype"),
         ({"sweep": {"vbar": [0.0, 0.5]}}, "sweep.vbar"),
         ({"sweep": {"vbar": {"start": 0.1, "stop": 1.0}}}, "sweep.vbar"),

@@ -32,6 +32,9 @@ import numpy as np
 import legjax
 from legjax import config, exact, simulate
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_euler import render  # noqa: E402  (one table renderer for both benchmarks)
+
 FULL_GRID = (50, 200)  # (vbar, ICs per start), the Fig. 4 caption
 QUICK_GRID = (10, 40)
 MECHANISMS: tuple[tuple[int, float], ...] = ((1, -0.6), (2, 0.25), (3, 0.5))
@@ -93,17 +96,6 @@ def agreement(ex: dict[str, np.ndarray], eu: dict[str, np.ndarray]) -> str:
         f"median |dphi| {np.median(d):.1e}, within a bin {100 * within:.1f}%, "
         f"cycles equal {100 * same:.1f}%"
     )
-
-
-def render(title: str, header: Sequence[str], rows: Sequence[Sequence[str]], note: str) -> str:
-    cols = list(zip(header, *rows, strict=True))
-    widths = [max(len(c) for c in col) for col in cols]
-
-    def line(cells: Sequence[str]) -> str:
-        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
-
-    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    return "\n".join([f"### {title}", "", line(header), sep, *map(line, rows), "", note]) + "\n"
 
 
 def compare(grid, mechanism: int, alpha: float, dtype: str, repeats: int) -> list[list[str]]:

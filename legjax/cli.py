@@ -24,21 +24,13 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="legjax", description="Sweeps of Cruse-style leg coordination models.")
     sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
-    s = sub.add_parser("sweep", help="run a config-driven sweep and write a density cube")
-    s.add_argument("config", help="TOML config (see docs/config.md)")
-    s.add_argument("-o", "--output", help="cube path (overrides output.path)")
-    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, value read as TOML (repeatable)")  # fmt: skip
-    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _config_verb(sub, "sweep", "run a config-driven sweep and write a density cube",
+                 "cube path (overrides output.path)")  # fmt: skip
     pl = sub.add_parser("plot", help="draw a cube like the paper's Fig. 4B1")
     pl.add_argument("cube")
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
-    t = sub.add_parser("theory", help="theoretical densities p(phi*) with a sweep's schema")
-    t.add_argument("config", help="TOML config (the sweep's; see docs/config.md)")
-    t.add_argument("-o", "--output", help="cube path (default: output.path with -theory.nc)")
-    t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, value read as TOML (repeatable)")  # fmt: skip
-    t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
+                 "cube path (default: output.path with -theory.nc)")  # fmt: skip
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
     c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
@@ -49,6 +41,16 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--alpha", type=float, help="alpha of the figure (default: the first common)")
     _add_figure(sub)
     return p
+
+
+def _config_verb(sub, name: str, help: str, out_help: str) -> None:
+    """A verb that reads a config: CONFIG, -o, --set KEY=VALUE, -q."""
+    v = sub.add_parser(name, help=help)
+    v.add_argument("config", help="TOML config (see docs/config.md)")
+    v.add_argument("-o", "--output", help=out_help)
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, value read as TOML (repeatable)")  # fmt: skip
+    v.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
 def _numbers(kind):
@@ -99,13 +101,15 @@ def _load(args, default_out=lambda p: p):
     return cfg, out
 
 
-def _bar(args, total: int, desc: str):
+def _bar(args, total: int, unit: str, desc: str):
+    """(bar, progress): a tqdm bar on stderr (None with -q) and the ``progress(done, total)``
+    callback the engines call (None with -q)."""
     if args.quiet:
-        return None
+        return None, None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="slice" if desc == "theory" else "run", desc=desc,
-                file=sys.stderr, smoothing=0)  # fmt: skip
+    bar = tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, smoothing=0)
+    return bar, lambda done, _total: bar.update(done - bar.n)
 
 
 def _theory(args) -> int:
@@ -113,10 +117,10 @@ def _theory(args) -> int:
     from legjax.theory_cube import run_theory
 
     cfg, out = _load(args, lambda p: p.with_name(p.stem + "-theory.nc"))
-    bar = _bar(args, len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar), "theory")
+    bar, progress = _bar(args, len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar), "slice", "theory")
     t0 = time.perf_counter()
     try:
-        ds = run_theory(cfg, progress=(lambda d, t: bar.update(d - bar.n)) if bar else None)
+        ds = run_theory(cfg, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -133,16 +137,7 @@ def _sweep(args) -> int:
     cfg, out = _load(args)
     runs = len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar) * len(cfg.x0)
     steps = cfg.n_transient + cfg.n_window
-    bar = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        bar = tqdm(total=runs, unit="run", desc="sweep", file=sys.stderr, smoothing=0)
-
-    def progress(done, total):
-        if bar is not None:
-            bar.update(done - bar.n)
-
+    bar, progress = _bar(args, runs, "run", "sweep")
     t0 = time.perf_counter()
     try:
         ds = legjax.run_sweep(cfg, progress=progress)

@@ -121,7 +121,7 @@ def fig3_data(mechanism, vbar, alpha, start: str = "retraction", **geom) -> Fig3
     x0 = sigma.breakpoints
     trajs = [theory.trajectory(mechanism, vbar, alpha, start, float(x), 2, **geom) for x in x0]
     asym = theory.asymptotic(mechanism, vbar, alpha, start, **geom)
-    dens = theory.density(mechanism, vbar, alpha, start, **geom)
+    dens = asym.density()
     phi_x, phi = phi_star_curve(asym)
     return Fig3Data(
         _as_tuple(mechanism), tuple(float(a) for a in _as_tuple(alpha)), float(vbar), start,

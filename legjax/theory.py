@@ -104,6 +104,12 @@ class Piece:
     cycles: int
     phase_l: int = -1
 
+    @property
+    def phase_defined(self) -> bool:
+        """phi* exists: converged (finite or limit), one onset in the repeated cycle, no
+        chatter."""
+        return self.status in ("finite", "limit") and self.onsets == 1 and not self.chatter
+
 
 def _delta(s1, s0, lo, hi) -> float:
     """max over [lo, hi] of |state1(x) - state0(x)|; inf if the colors differ."""
@@ -279,16 +285,12 @@ class PiecewiseMap:
         return f"PiecewiseMap({self.start}, n={self.n}, {len(self.pieces)} pieces)"
 
 
-def _geom_key(mechanism, vbar, alpha, geom):
-    return geometry(mechanism, vbar, alpha, **geom)
-
-
 def iterate(mechanism, vbar, alpha, start: str, n: int, *, max_events: int = 64,
             max_pieces: int = 4096, **geom) -> PiecewiseMap:  # fmt: skip
     """Sigma^n (the state of L2 after n cycles of L1) for start color ``start``; colors of
     the intermediate cycles are interleaved exactly as in sect. 3 (each cycle applies Sigma_p
     or Sigma_r according to the color reached). Geometry keywords: iaep, ipep, c, vp."""
-    g = _geom_key(mechanism, vbar, alpha, geom)
+    g = geometry(mechanism, vbar, alpha, **geom)
     return PiecewiseMap(_walk(g, _start(start), n, False, max_events, max_pieces), g, start, n)
 
 
@@ -322,18 +324,38 @@ class Asymptotic(PiecewiseMap):
         T1 = float(self.geometry.T1)
 
         def get(p, v):
-            if p.status not in ("finite", "limit") or p.onsets != 1 or p.chatter:
+            if not p.phase_defined:
                 return np.nan
             return np.mod((float(p.onset_time.a) + float(p.onset_time.b) * v) / T1, 1.0)
 
         return self._field(x, get, np.nan)
+
+    def density(self) -> Density:
+        """p(phi*) of this Sigma* (``theory.density``)."""
+        g = self.geometry
+        D, T1 = float(g.D), float(g.T1)
+        cont, atoms, undefined = [], [], 0.0
+        for p in self.pieces:
+            lo, hi = float(p.lo), float(p.hi)
+            m = (hi - lo) / D
+            if not p.phase_defined:
+                undefined += m
+                continue
+            # interior onsets lie in [0, T1); an end of the piece may sit on T1 itself, so
+            # the ends are clipped to [0, 1], not wrapped (a wrap would flip the interval)
+            f0, f1 = np.clip([float(p.onset_time.at(v)) / T1 for v in (p.lo, p.hi)], 0.0, 1.0)
+            if abs(f1 - f0) <= TOL:
+                atoms.append((0.5 * (f0 + f1), m))
+            else:
+                cont.append((min(f0, f1), max(f0, f1), m))
+        return Density(np.array(cont).reshape(-1, 3), _join_atoms(atoms), undefined)
 
 
 def asymptotic(mechanism, vbar, alpha, start: str, *, n_max: int = 400, max_events: int = 64,
                max_pieces: int = 4096, **geom) -> Asymptotic:  # fmt: skip
     """Iterate until every piece is fixed (finite), converged to TOL (limit), periodic (period
     <= 8) or ``n_max`` cycles have run."""
-    g = _geom_key(mechanism, vbar, alpha, geom)
+    g = geometry(mechanism, vbar, alpha, **geom)
     pieces = _walk(g, _start(start), n_max, True, max_events, max_pieces)
     return Asymptotic(pieces, g, start, None)
 
@@ -392,24 +414,7 @@ class Density:
 def density(mechanism, vbar, alpha, start: str, **kw) -> Density:
     """p(phi*) by the change of variables (1/D) sum |dx_i/dphi_i| over the pieces of phi*,
     exact per piece; pieces with constant phi* become atoms (``Density``)."""
-    a = asymptotic(mechanism, vbar, alpha, start, **kw)
-    g = a.geometry
-    D, T1 = float(g.D), float(g.T1)
-    cont, atoms, undefined = [], [], 0.0
-    for p in a.pieces:
-        lo, hi = float(p.lo), float(p.hi)
-        m = (hi - lo) / D
-        if p.status not in ("finite", "limit") or p.onsets != 1 or p.chatter:
-            undefined += m
-            continue
-        # interior onsets lie in [0, T1); an end of the piece may sit on T1 itself, so the
-        # ends are clipped to [0, 1], not wrapped (a wrap would flip the whole interval)
-        f0, f1 = np.clip([float(p.onset_time.at(v)) / T1 for v in (p.lo, p.hi)], 0.0, 1.0)
-        if abs(f1 - f0) <= TOL:
-            atoms.append((0.5 * (f0 + f1), m))
-        else:
-            cont.append((min(f0, f1), max(f0, f1), m))
-    return Density(np.array(cont).reshape(-1, 3), _join_atoms(atoms), undefined)
+    return asymptotic(mechanism, vbar, alpha, start, **kw).density()
 
 
 def _join_atoms(atoms) -> np.ndarray:
@@ -538,7 +543,7 @@ def trajectory(mechanism, vbar, alpha, start: str, x0: float, cycles: int = 2, *
     first onset of L1, config time units), and {"pep_t", "pep"}: PEP_2(t) as a polyline with
     its vertical jumps; onsets as {"onset_t"}.
     """
-    g = _geom_key(mechanism, vbar, alpha, geom)
+    g = geometry(mechanism, vbar, alpha, **geom)
     segs = g.segments()
     x, prot = Aff(float(x0), 0.0), _start(start)
     ts, xs, on = [], [], []

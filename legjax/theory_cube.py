@@ -32,7 +32,7 @@ def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None) 
         for j, a in enumerate(cfg.alpha):
             for k, v in enumerate(cfg.vbar):
                 asym = theory.asymptotic(cfg.mechanism, float(v), float(a), start, **geom)
-                d = theory.density(cfg.mechanism, float(v), float(a), start, **geom)
+                d = asym.density()
                 dens[i, j, k] = d.binned(cfg.bin_width)
                 extra["atom_mass"][i, j, k] = d.atoms[:, 1].sum()
                 extra["undefined_mass"][i, j, k] = d.undefined

@@ -20,10 +20,12 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from legjax import network as _network
+
 STARTS = ("retraction", "protraction")
 METHODS = ("euler", "exact")
 DTYPES = ("float64", "float32")
-PRESETS = ("pair",)
+PRESETS = ("pair", *_network.PRESETS, "custom")
 
 # section -> key -> default (None: required or derived). The defaults are the paper's.
 DEFAULTS: dict[str, dict[str, Any]] = {
@@ -48,7 +50,11 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 # Optional keys: accepted and validated, but only written into the resolved config (and so the
 # hash) where they matter or where the user set them, so adding one leaves existing hashes as
 # they were. section -> key -> default.
-OPTIONAL: dict[str, dict[str, Any]] = {"integrate": {"max_events": 64}}
+OPTIONAL: dict[str, dict[str, Any]] = {
+    "integrate": {"max_events": 64},
+    "network": {"legs": None, "couplings": None, "reference": _network.DEFAULT_REFERENCE},
+    "sweep": {"group": "all"},
+}
 _GRID_KEYS = {"start", "stop", "num"}
 _IC_KEYS = {"num", "start"}
 
@@ -70,6 +76,10 @@ class Config:
     max_events: switches per cycle the exact engine processes before handling the rest of
         the cycle as chatter (``docs/exact-spec.md``); unused by Euler.
     data: the full resolved config as nested dicts (defaults filled in).
+    network: the validated ``legjax.network.Network`` for every preset but "pair" (None
+        there). For networks ``alpha`` holds the factors that scale the swept coupling
+        groups, ``mechanism`` is 0, ``x0`` and ``starts`` are empty (initial states come from
+        ``network.initial_states``).
     """
 
     iaep: float
@@ -94,6 +104,19 @@ class Config:
     n_window: int
     max_events: int
     data: dict = dataclasses.field(repr=False, compare=False)
+    network: _network.Network | None = dataclasses.field(default=None, compare=False)
+
+    @property
+    def grid_shape(self) -> tuple[int, ...]:
+        """Runs of the sweep as a grid: (start, alpha, vbar, ic) for a pair, (alpha, vbar,
+        ic) for a network."""
+        if self.network is None:
+            return (len(self.starts), len(self.alpha), len(self.vbar), len(self.x0))
+        return (len(self.alpha), len(self.vbar), self.network.n_ic)
+
+    @property
+    def n_runs(self) -> int:
+        return math.prod(self.grid_shape)
 
     @property
     def D(self) -> float:  # noqa: N802  (the paper's name)
@@ -152,10 +175,12 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Confi
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: malformed TOML: {e}") from None
     _check_keys(data)
+    user = copy.deepcopy(data)  # what the user set, to tell it from defaults
     data = _with_defaults(data)
     for assignment in overrides:
         apply_override(data, assignment)
-    return from_dict(data)
+        apply_override(user, assignment)
+    return from_dict(data, user=user)
 
 
 def _with_defaults(data: dict) -> dict:
@@ -165,9 +190,14 @@ def _with_defaults(data: dict) -> dict:
     return full
 
 
-def from_dict(data: dict) -> Config:
-    """Validate a nested dict (as read from TOML) into a ``Config``."""
+def from_dict(data: dict, *, user: dict | None = None) -> Config:
+    """Validate a nested dict (as read from TOML) into a ``Config``.
+
+    user: the keys the user set (default: ``data`` itself), so that network configs are not
+    handed the pair defaults (``network.mechanism``, ``sweep.alpha``, ``sweep.ic.start``).
+    """
     _check_keys(data)
+    user = data if user is None else user
     full = _with_defaults(data)
     m, net, sw = full["model"], full["network"], full["sweep"]
     integ, red, out, run = (
@@ -187,42 +217,22 @@ def from_dict(data: dict) -> Config:
         raise ConfigError(f"model.c must lie in (0, 1) (M2 window, eq. 3), got {c}")
 
     preset = _choice("network.preset", net["preset"], PRESETS)
-    mechanism = net["mechanism"]
-    if isinstance(mechanism, bool) or mechanism not in (1, 2, 3):
-        raise ConfigError(f"network.mechanism must be 1, 2 or 3, got {mechanism!r}")
-
     vbar = _grid("sweep.vbar", sw["vbar"])
     if np.any(vbar <= 0):
         raise ConfigError(f"sweep.vbar must be > 0 (vbar = -v_r / v_p), got min {vbar.min()}")
-    alpha = _grid("sweep.alpha", sw["alpha"])
-    sign_ok = alpha <= 0 if mechanism == 1 else alpha >= 0
-    if not np.all(sign_ok):
-        want = "<= 0 (M1 delays)" if mechanism == 1 else ">= 0 (M2/M3 advance)"
-        warnings.warn(
-            f"sweep.alpha: the paper takes alpha_{mechanism} {want}; values of the other sign "
-            "are simulated as given",
-            stacklevel=2,
-        )
-    ic = sw["ic"]
-    if not isinstance(ic, dict):
-        raise ConfigError(f"sweep.ic must be a table {{num, start}}, got {ic!r}")
-    _check_subkeys("sweep.ic", ic, _IC_KEYS)
-    num = ic.get("num", DEFAULTS["sweep"]["ic"]["num"])
-    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-        raise ConfigError(f"sweep.ic.num must be an integer >= 1, got {num!r}")
-    starts = ic.get("start", DEFAULTS["sweep"]["ic"]["start"])
-    if isinstance(starts, str):
-        starts = [starts]
-    if not isinstance(starts, list) or not starts:
-        raise ConfigError(f"sweep.ic.start must be a non-empty list of {STARTS}, got {starts!r}")
-    for s in starts:
-        _choice("sweep.ic.start", s, STARTS)
-    if len(set(starts)) != len(starts):
-        raise ConfigError(f"sweep.ic.start has duplicates: {starts}")
-    full["sweep"]["ic"] = {"num": num, "start": list(starts)}
+    if preset == "pair":
+        mechanism, alpha, x0, starts = _pair(full)
+        network, uses_m2_window = None, mechanism == 2
+    else:
+        mechanism, x0, starts = 0, np.empty(0), ()
+        network, alpha = _network_section(full, user)
+        uses_m2_window = any(c.channel == 1 for c in network.couplings)
 
     method = _choice("integrate.method", integ["method"], METHODS)
     exact = method == "exact"
+    if exact and network is not None:
+        raise ConfigError('integrate.method = "exact" handles the pair preset only (its event '
+                          'engine follows one receiver); networks use "euler"')  # fmt: skip
     if exact:  # recorded in the exact cube's config; Euler configs keep their old hashes
         integ.setdefault("max_events", OPTIONAL["integrate"]["max_events"])
     max_events = integ.get("max_events", OPTIONAL["integrate"]["max_events"])
@@ -253,12 +263,18 @@ def from_dict(data: dict) -> Config:
             f"integrate.transient = {transient} is shorter than one cycle of the slowest run "
             f"({longest:.4g}); use 0 to measure from t = 0 or at least one cycle"
         )
-    if not exact and mechanism == 2 and float(vbar.max()) * vp * dt >= c * abs(iaep):
+    if not exact and uses_m2_window and float(vbar.max()) * vp * dt >= c * abs(iaep):
         raise ConfigError(
             f"integrate.dt = {dt} is too large for the M2 window: a retracting sender moves "
             f"vbar v_p dt = {vbar.max() * vp * dt:.4g} per step, not less than the window "
             f"c IAEP = {c * abs(iaep):.4g}, so M2 could be skipped"
         )
+    for j, i, d in network.durations() if network else ():
+        if d < dt:
+            raise ConfigError(
+                f"M2 duration {d} of {network.legs[j]} -> {network.legs[i]} is shorter than "
+                f"integrate.dt = {dt}: the mechanism would never act"
+            )
     if not exact and n_transient + n_window >= 2**31 - 1:
         raise ConfigError("integrate: transient + window needs more than 2^31 steps")
 
@@ -274,11 +290,84 @@ def from_dict(data: dict) -> Config:
 
     return Config(
         iaep=iaep, ipep=ipep, vp=vp, c=c, preset=preset, mechanism=int(mechanism),
-        vbar=vbar, alpha=alpha, x0=np.linspace(ipep, iaep, num), starts=tuple(starts),
+        vbar=vbar, alpha=alpha, x0=x0, starts=tuple(starts),
         method=method, dt=dt, transient=transient, window=window, dtype=dtype,
         bin_width=bin_width, path=path, chunk_size=chunk, n_transient=n_transient,
-        n_window=n_window, max_events=max_events, data=full,
+        n_window=n_window, max_events=max_events, data=full, network=network,
     )  # fmt: skip
+
+
+def _pair(full: dict) -> tuple[int, np.ndarray, np.ndarray, list[str]]:
+    """The pair preset's mechanism, alpha, x0 (equally spaced) and starts; fills in the
+    resolved ``sweep.ic``."""
+    net, sw = full["network"], full["sweep"]
+    for key in ("legs", "couplings", "reference"):
+        if key in net:
+            raise ConfigError(
+                f'network.{key} is for networks; the "pair" preset is L1 -> L2 '
+                'with network.mechanism (use preset = "custom" for any network)'
+            )
+    if "group" in sw:
+        raise ConfigError('sweep.group scales network coupling groups; the "pair" preset sweeps '
+                          "alpha of its one coupling directly")  # fmt: skip
+    mechanism = net["mechanism"]
+    if isinstance(mechanism, bool) or mechanism not in (1, 2, 3):
+        raise ConfigError(f"network.mechanism must be 1, 2 or 3, got {mechanism!r}")
+    alpha = _grid("sweep.alpha", sw["alpha"])
+    sign_ok = alpha <= 0 if mechanism == 1 else alpha >= 0
+    if not np.all(sign_ok):
+        want = "<= 0 (M1 delays)" if mechanism == 1 else ">= 0 (M2/M3 advance)"
+        warnings.warn(
+            f"sweep.alpha: the paper takes alpha_{mechanism} {want}; values of the other sign "
+            "are simulated as given",
+            stacklevel=3,
+        )
+    ic = sw["ic"]
+    if not isinstance(ic, dict):
+        raise ConfigError(f"sweep.ic must be a table {{num, start}}, got {ic!r}")
+    if "seed" in ic:
+        raise ConfigError("sweep.ic.seed is for networks (random initial states); the pair "
+                          "preset takes equally spaced positions of L2")  # fmt: skip
+    _check_subkeys("sweep.ic", ic, _IC_KEYS)
+    num = ic.get("num", DEFAULTS["sweep"]["ic"]["num"])
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise ConfigError(f"sweep.ic.num must be an integer >= 1, got {num!r}")
+    starts = ic.get("start", DEFAULTS["sweep"]["ic"]["start"])
+    if isinstance(starts, str):
+        starts = [starts]
+    if not isinstance(starts, list) or not starts:
+        raise ConfigError(f"sweep.ic.start must be a non-empty list of {STARTS}, got {starts!r}")
+    for s in starts:
+        _choice("sweep.ic.start", s, STARTS)
+    if len(set(starts)) != len(starts):
+        raise ConfigError(f"sweep.ic.start has duplicates: {starts}")
+    full["sweep"]["ic"] = {"num": num, "start": list(starts)}
+    return mechanism, alpha, np.linspace(full["model"]["ipep"], full["model"]["iaep"], num), starts
+
+
+def _network_section(full: dict, user: dict) -> tuple[_network.Network, np.ndarray]:
+    """The validated network and its ``sweep.alpha`` (factors scaling ``sweep.group``, default
+    [1.0]); rewrites the resolved config's network and sweep sections (presets expanded) and
+    drops the pair-only defaults the user did not set."""
+    u_net, u_sw = user.get("network", {}), user.get("sweep", {})
+    net = {k: v for k, v in full["network"].items() if k != "mechanism" or k in u_net}
+    sw = dict(full["sweep"])
+    ic = dict(sw["ic"]) if "ic" in u_sw and isinstance(sw["ic"], dict) else {}
+    if "start" not in u_sw.get("ic", {}):
+        ic.pop("start", None)
+    if not isinstance(sw.get("ic"), dict) and "ic" in u_sw:
+        ic = sw["ic"]  # let parse name the problem
+    sw["ic"] = ic
+    try:
+        network = _network.parse(net, sw, preset=net["preset"])
+    except _network.NetworkError as e:
+        raise ConfigError(str(e)) from None
+    alpha = _grid("sweep.alpha", sw["alpha"]) if "alpha" in u_sw else np.array([1.0])
+    full["network"] = network.data()
+    full["sweep"] = {**{k: v for k, v in full["sweep"].items() if k != "ic"},
+                     "alpha": [float(a) for a in alpha], "group": list(network.scaled),
+                     "ic": {"num": network.n_ic, "seed": network.seed}}  # fmt: skip
+    return network, alpha
 
 
 def _check_keys(data: dict) -> None:

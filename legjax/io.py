@@ -28,53 +28,150 @@ ENGINE = "h5netcdf"
 
 
 def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra_attrs=None):
-    """Label flat per-run ``results`` (from ``simulate.run_chunks``) of a pair sweep.
+    """Label flat per-run ``results`` (from ``simulate.run_chunks``) as a cube.
 
     results: RunResult fields with a leading run axis in C order over ``shape`` =
-        (start, alpha, vbar, ic); per phased-leg fields have a trailing axis of length 1.
+        (start, alpha, vbar, ic) for a pair, (alpha, vbar, ic) for a network; per phased-leg
+        fields have a trailing axis (length 1 for a pair, one per phased leg for a network).
     """
-    dims = ("start", "alpha", "vbar", "ic")
+    net = cfg.network
+    if net is None:
+        run_dims, leg_dims, slice_dims = (
+            ("start", "alpha", "vbar", "ic"),
+            None,
+            ("start", "alpha", "vbar"),
+        )
+        phased = None
+    else:
+        run_dims, leg_dims, slice_dims = (
+            ("alpha", "vbar", "ic"),
+            ("alpha", "vbar", "ic", "leg"),
+            ("alpha", "vbar", "leg"),
+        )
+        phased = net.phased
 
-    def grid(name):
-        a = results[name]  # per phased-leg fields are (runs, 1) for a pair
-        return (a[:, 0] if a.ndim == 2 else a).reshape(shape)
+    def per_leg(name):
+        a = results[name]
+        if net is None:  # a pair has one phased leg
+            return (a[:, 0] if a.ndim == 2 else a).reshape(shape)
+        return a.reshape(*shape, a.shape[-1])
 
-    phase, cycles = grid("phase"), grid("cycles")
+    def per_run(name):
+        a = results[name]
+        return (a.sum(axis=1) if a.ndim == 2 else a).reshape(shape)
+
+    pdims = run_dims if net is None else leg_dims
+    phase, cycles = per_leg("phase"), per_leg("cycles")
+    chatter = per_run("chatter")
     finite = np.isfinite(results["x"]).all(axis=1).reshape(shape)
-    status = reduce.status(cycles, grid("chatter"), finite)
+    bcast = (lambda a: a) if net is None else (lambda a: a[..., None])
+    status = reduce.status(cycles, bcast(chatter), bcast(finite))
     phase = np.where(status == reduce.NON_FINITE, np.nan, phase)
-    dens, binned = reduce.density(phase, cfg.bin_width)
+    # density bins over ic: put it last
+    by_ic = phase if net is None else np.moveaxis(phase, 2, -1)
+    dens, binned = reduce.density(by_ic, cfg.bin_width)
     edges = reduce.bin_edges(cfg.bin_width)
     flags = " ".join(reduce.STATUS)
-    ds = xr.Dataset(
-        {
-            "phase": (dims, phase, {"long_name": "circular mean relative phase of L2 to L1",
-                                    "units": "cycle", "valid_range": [0.0, 1.0]}),
-            "resultant": (dims, grid("resultant"), {"long_name": "mean resultant length"}),
-            "cycles": (dims, cycles, {"long_name": "reference cycles with phase defined"}),
-            "undefined": (dims, grid("undefined"),
-                          {"long_name": "reference cycles with 0 or >= 2 onsets of L2"}),
-            "chatter": (dims, grid("chatter"),
-                        {"long_name": "onsets with PEP above AEP in the window"}),
-            "status": (dims, status, {"flag_values": np.arange(len(reduce.STATUS), dtype="i1"),
-                                      "flag_meanings": flags}),
-            "density": (("start", "alpha", "vbar", "phi"), dens,
-                        {"long_name": "asymptotic relative phase density p(phi*)",
-                         "normalisation": "sum(density) * bin_width = 1 per slice"}),
-            "binned": (("start", "alpha", "vbar"), binned,
-                       {"long_name": "runs with a defined phase, binned into density"}),
-            "phi_bounds": (("phi", "bound"), np.stack([edges[:-1], edges[1:]], 1)),
-        },
-        coords={
-            "start": ("start", np.array(cfg.starts, dtype=object)),
-            "alpha": ("alpha", cfg.alpha, {"long_name": f"alpha_{cfg.mechanism}"}),
-            "vbar": ("vbar", cfg.vbar, {"long_name": "normalized speed -v_r/v_p"}),
-            "ic": ("ic", np.arange(len(cfg.x0))),
-            "x0": ("ic", cfg.x0, {"long_name": "initial position of L2"}),
-            "phi": ("phi", reduce.bin_centres(cfg.bin_width),
-                    {"long_name": "relative phase (bin centre)", "bounds": "phi_bounds"}),
-        },
-    )  # fmt: skip
+    rel = "L2 to L1" if net is None else f"each leg to {net.reference}"
+    data = {
+        "phase": (
+            pdims,
+            phase,
+            {
+                "long_name": f"circular mean relative phase of {rel}",
+                "units": "cycle",
+                "valid_range": [0.0, 1.0],
+            },
+        ),
+        "resultant": (pdims, per_leg("resultant"), {"long_name": "mean resultant length"}),
+        "cycles": (pdims, cycles, {"long_name": "reference cycles with phase defined"}),
+        "undefined": (
+            pdims,
+            per_leg("undefined"),
+            {"long_name": "reference cycles with 0 or >= 2 onsets of the leg"},
+        ),
+        "chatter": (
+            run_dims,
+            chatter,
+            {"long_name": "onsets with PEP above AEP in the window (any leg)"},
+        ),
+        "status": (
+            pdims,
+            status,
+            {"flag_values": np.arange(len(reduce.STATUS), dtype="i1"), "flag_meanings": flags},
+        ),
+        "density": (
+            (*slice_dims, "phi"),
+            dens,
+            {
+                "long_name": "asymptotic relative phase density p(phi*)",
+                "normalisation": "sum(density) * bin_width = 1 per slice",
+            },
+        ),
+        "binned": (
+            slice_dims,
+            binned,
+            {"long_name": "runs with a defined phase, binned into density"},
+        ),
+        "phi_bounds": (("phi", "bound"), np.stack([edges[:-1], edges[1:]], 1)),
+    }
+    coords = {
+        "alpha": ("alpha", cfg.alpha, {"long_name": f"alpha_{cfg.mechanism}"}),
+        "vbar": ("vbar", cfg.vbar, {"long_name": "normalized speed -v_r/v_p"}),
+        "phi": (
+            "phi",
+            reduce.bin_centres(cfg.bin_width),
+            {"long_name": "relative phase (bin centre)", "bounds": "phi_bounds"},
+        ),
+    }
+    attrs = {"network": cfg.preset}
+    if net is None:
+        coords["start"] = ("start", np.array(cfg.starts, dtype=object))
+        coords["ic"] = ("ic", np.arange(len(cfg.x0)))
+        coords["x0"] = ("ic", cfg.x0, {"long_name": "initial position of L2"})
+        attrs["mechanism"] = cfg.mechanism
+    else:
+        x0, prot0 = net.initial_states(cfg.ipep, cfg.iaep)
+        groups = ", ".join(net.scaled)
+        coords["alpha"] = (
+            "alpha",
+            cfg.alpha,
+            {"long_name": f"scale factor of coupling group(s) {groups}"},
+        )
+        coords["ic"] = ("ic", np.arange(net.n_ic))
+        coords["leg"] = (
+            "leg",
+            np.array(phased, dtype=object),
+            {"long_name": f"phased leg (phase relative to {net.reference})"},
+        )
+        # x0 / v0 share the phased legs' dim (so .sel(leg=...) works on every leg variable);
+        # the reference leg's initial state sits beside them.
+        sign = np.where(prot0, 1, -1).astype("i1")
+        v_attrs = {
+            "long_name": "initial velocity: +1 protraction (v_p), -1 retraction (v_r = -vbar v_p)",
+            "flag_values": np.array([-1, 1], "i1"),
+            "flag_meanings": "retraction protraction",
+        }
+        idx = [net.legs.index(leg) for leg in phased]
+        data["x0"] = (("ic", "leg"), x0[:, idx], {"long_name": "initial position"})
+        data["v0"] = (("ic", "leg"), sign[:, idx], v_attrs)
+        data["x0_reference"] = (
+            "ic",
+            x0[:, net.ref],
+            {"long_name": f"initial position of {net.reference}"},
+        )
+        data["v0_reference"] = ("ic", sign[:, net.ref], v_attrs)
+        import tomli_w
+
+        attrs.update(
+            {
+                "reference_leg": net.reference,
+                "network_toml": tomli_w.dumps({"network": net.data()}),
+                "seed": net.seed,
+                "scaled_groups": groups,
+            }
+        )
+    ds = xr.Dataset(data, coords=coords)
     import jax
 
     import legjax
@@ -85,8 +182,7 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
             "title": "legjax asymptotic relative-phase density cube",
             "config": cfg.toml(),
             "config_hash": cfg.hash(),
-            "network": cfg.preset,
-            "mechanism": cfg.mechanism,
+            **attrs,
             "method": cfg.method,
             "dt": cfg.dt,
             "transient": cfg.transient,

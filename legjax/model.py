@@ -21,6 +21,12 @@ import jax.numpy as jnp
 import numpy as np
 
 MECHANISMS = (1, 2, 3)
+# Channels k of the coupling tensor alpha[k, sender, receiver]: the paper's M1-M3 (eqs. 2-4)
+# shift the receiver's PEP; "M4" (targeting) shifts its AEP; "M2T" is M2 by duration after the
+# sender's switch to retraction instead of by position (``legjax.network`` gives the forms).
+CHANNELS = ("M1", "M2", "M3", "M4", "M2T")
+M4, M2T = CHANNELS.index("M4"), CHANNELS.index("M2T")
+_NEVER = 2**30  # "switched to retraction long ago": a timer value past any M2 duration
 
 
 class LegState(NamedTuple):
@@ -28,10 +34,13 @@ class LegState(NamedTuple):
 
     x: (legs,) float, position in leg-centred coordinates.
     prot: (legs,) bool, True while protracting (velocity v_p), False while retracting.
+    t: (legs,) int32 or None, steps since each leg's last switch to retraction; carried only
+        when an M2 "duration" coupling reads it (``StepParams.durations``), else None.
     """
 
     x: jax.Array
     prot: jax.Array
+    t: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -42,12 +51,15 @@ class StepParams:
     dxp: () float, ``v_p * dt`` (computed once so the step is a single addition: no fused
         multiply-add can change the rounding against the numpy baseline).
     dxr: () float, ``v_r * dt = -vbar * v_p * dt``.
-    alpha: (3, legs, legs) float, ``alpha[k, j, i]``: strength of mechanism k+1 from leg j to
-        leg i (eq. 5). Only the entries listed in ``pattern`` are read.
+    alpha: (K, legs, legs) float, ``alpha[k, j, i]``: strength of channel ``CHANNELS[k]``
+        from leg j to leg i (eq. 5), K = 3 (M1-M3) or 5. Only entries in ``pattern`` are read.
     iaep, ipep, c: static floats (IAEP, IPEP, M2 window constant c of eq. 3).
     pattern: static tuple of ``(k, j, i)`` entries that may be nonzero, in the summation
         order of eq. 5 (increasing k, then j). Skipping structural zeros keeps a pair's step
         at one multiply-add instead of 3 L^2.
+    durations: static ``((j, i, n), ...)``: the M2 "duration" entry j -> i is active for the
+        first ``n`` steps after j switches to retraction (``n = floor(duration / dt)``, so the
+        active time is a whole number of steps and never depends on accumulated rounding).
     """
 
     dxp: jax.Array
@@ -57,6 +69,9 @@ class StepParams:
     ipep: float = dataclasses.field(default=-1.0, metadata=dict(static=True))
     c: float = dataclasses.field(default=0.1, metadata=dict(static=True))
     pattern: tuple[tuple[int, int, int], ...] = dataclasses.field(
+        default=(), metadata=dict(static=True)
+    )
+    durations: tuple[tuple[int, int, int], ...] = dataclasses.field(
         default=(), metadata=dict(static=True)
     )
 
@@ -71,36 +86,74 @@ def coupling_pattern(alpha) -> tuple[tuple[int, int, int], ...]:
     return tuple((int(k), int(j), int(i)) for k, j, i in zip(*np.nonzero(nz), strict=False))
 
 
-def mechanism_output(k: int, state: LegState, p: StepParams, j: int) -> jax.Array:
-    """M_{k+1}(x_j, xdot_j) of the sending leg j (eqs. 2-4), as a float.
+def mechanism_output(k: int, state: LegState, p: StepParams, j: int, i: int = -1) -> jax.Array:
+    """Output of channel ``CHANNELS[k]`` of the sending leg j (eqs. 2-4), as a float.
 
     M1 = 1 while protracting; M2 = 1 while retracting inside the position window
-    (1 - c) IAEP <= x <= IAEP (clock-free, eq. 3); M3 = (IAEP - x) / D while retracting.
+    (1 - c) IAEP <= x <= IAEP (clock-free, eq. 3); M3 = (IAEP - x) / D while retracting;
+    M4 = (x - IAEP) / D while retracting (targeting, an AEP shift); M2T = 1 while retracting
+    for the first n steps after the switch (n of the entry j -> i in ``p.durations``).
     """
     x, prot = state.x[j], state.prot[j]
+    D = abs(p.iaep - p.ipep)
     if k == 0:
         return prot.astype(x.dtype)
     if k == 1:
         inside = ((1.0 - p.c) * p.iaep <= x) & (x <= p.iaep)
         return (~prot & inside).astype(x.dtype)
     if k == 2:
-        return jnp.where(prot, jnp.zeros_like(x), (p.iaep - x) / abs(p.iaep - p.ipep))
-    raise ValueError(f"mechanism index k={k} not in 0..2")
+        return jnp.where(prot, jnp.zeros_like(x), (p.iaep - x) / D)
+    if k == M4:
+        return jnp.where(prot, jnp.zeros_like(x), (x - p.iaep) / D)
+    if k == M2T:
+        n = {(a, b): m for a, b, m in p.durations}[(j, i)]
+        return (~prot & (state.t[j] <= n)).astype(x.dtype)
+    raise ValueError(f"channel index k={k} not in 0..{len(CHANNELS) - 1}")
+
+
+def _thresholds(state: LegState, p: StepParams, base: float, aep: bool) -> jax.Array:
+    """``base`` plus the terms of ``p.pattern`` on the AEP channel (aep) or the PEP ones."""
+    legs = state.x.shape[0]
+    out = [jnp.full_like(state.x[0], base) for _ in range(legs)]
+    cache: dict[tuple[int, int], jax.Array] = {}
+    for k, j, i in p.pattern:
+        if (k == M4) != aep:
+            continue
+        key = (k, j) if k != M2T else (k, j, i)  # an M2T output depends on its entry's n
+        if key not in cache:
+            cache[key] = mechanism_output(k, state, p, j, i)
+        out[i] = out[i] + p.alpha[k, j, i] * cache[key]
+    return jnp.stack(out)
 
 
 def pep(state: LegState, p: StepParams) -> jax.Array:
-    """PEP of every leg (eq. 5): IPEP plus the mechanisms of its senders.
+    """PEP of every leg (eq. 5): IPEP plus the PEP-channel mechanisms of its senders.
 
     Returns (legs,) float. Terms are added from IPEP in the order of ``p.pattern``.
     """
-    legs = state.x.shape[0]
-    peps = [jnp.full_like(state.x[0], p.ipep) for _ in range(legs)]
-    cache: dict[tuple[int, int], jax.Array] = {}
-    for k, j, i in p.pattern:
-        if (k, j) not in cache:
-            cache[(k, j)] = mechanism_output(k, state, p, j)
-        peps[i] = peps[i] + p.alpha[k, j, i] * cache[(k, j)]
-    return jnp.stack(peps)
+    return _thresholds(state, p, p.ipep, aep=False)
+
+
+def aep(state: LegState, p: StepParams) -> jax.Array:
+    """AEP of every leg: IAEP plus its senders' M4 (targeting) terms; (legs,) float."""
+    return _thresholds(state, p, p.iaep, aep=True)
+
+
+def has_aep_channel(p: StepParams) -> bool:
+    return any(k == M4 for k, _, _ in p.pattern)
+
+
+def initial_timer(x, prot, p: StepParams):
+    """``LegState.t`` for initial positions ``x`` / flags ``prot`` (any equal shapes, last
+    axis legs), or None when no M2 "duration" coupling needs it. A leg that starts retracting
+    at x is taken to have switched (IAEP - x) / |v_r| ago, the time it would have needed from
+    the IAEP (so M2T and M2 agree at t = 0 where the AEP is constant); a protracting one long
+    ago."""
+    if not p.durations:
+        return None
+    dxr = np.abs(np.asarray(p.dxr))[..., None]
+    since = np.floor((p.iaep - np.asarray(x)) / dxr)
+    return np.where(np.asarray(prot), _NEVER, np.clip(since, 0, _NEVER)).astype(np.int32)
 
 
 def step(state: LegState, p: StepParams) -> tuple[LegState, jax.Array, jax.Array]:
@@ -114,10 +167,13 @@ def step(state: LegState, p: StepParams) -> tuple[LegState, jax.Array, jax.Array
     (coupling near D) chatters with a period of a few steps but never loops: the reducers
     count such onsets as chatter.
     """
-    x, prot = state
+    x, prot, t = state
     peps = pep(state, p)
-    to_ret = prot & (x >= p.iaep)
+    aeps = aep(state, p) if has_aep_channel(p) else p.iaep
+    to_ret = prot & (x >= aeps)
     to_pro = ~prot & (x <= peps)
     prot = (prot & ~to_ret) | to_pro
     x = x + jnp.where(prot, p.dxp, p.dxr)
-    return LegState(x, prot), to_pro, peps
+    if t is not None:
+        t = jnp.minimum(jnp.where(to_ret, 0, t) + 1, _NEVER)
+    return LegState(x, prot, t), to_pro, peps

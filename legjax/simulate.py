@@ -17,6 +17,7 @@ after the end of the transient, so nothing from the transient is needed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -24,7 +25,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from legjax.model import LegState, StepParams, step
+from legjax.model import (
+    LegState,
+    StepParams,
+    aep,
+    coupling_pattern,
+    has_aep_channel,
+    initial_timer,
+    step,
+)
 
 BLOCK = 31  # steps per decoded word: protraction history needs BLOCK + 1 bits, chatter BLOCK
 _CHAT = 32  # bit offset of the chatter history inside the word
@@ -82,21 +91,21 @@ class RunResult(NamedTuple):
     prot: jax.Array
 
 
-def _init_acc(legs: int, n_phased: int, dtype) -> PhaseAcc:
-    zi = jnp.zeros((n_phased,), jnp.int32)
-    zf = jnp.zeros((n_phased,), dtype)
+def _init_acc(legs: int, n_phased: int, dtype, batch: tuple[int, ...] = ()) -> PhaseAcc:
+    zi = jnp.zeros((n_phased, *batch), jnp.int32)
+    zf = jnp.zeros((n_phased, *batch), dtype)
     return PhaseAcc(
-        n1=jnp.int32(-1),
+        n1=jnp.full(batch, -1, jnp.int32),
         count=zi,
         first=zi,
         s_cos=zf,
         s_sin=zf,
         cycles=zi,
         undefined=zi,
-        onsets=jnp.zeros((legs,), jnp.int32),
-        last=jnp.full((legs,), -1, jnp.int32),
-        chatter=jnp.int32(0),
-        overflow=jnp.int32(0),
+        onsets=jnp.zeros((legs, *batch), jnp.int32),
+        last=jnp.full((legs, *batch), -1, jnp.int32),
+        chatter=jnp.zeros(batch, jnp.int32),
+        overflow=jnp.zeros(batch, jnp.int32),
     )
 
 
@@ -131,7 +140,7 @@ def _decode(acc: PhaseAcc, hist, base, nbits: int, ref: int, phased) -> PhaseAcc
     acc = acc._replace(
         onsets=acc.onsets + _popcount(onset),
         last=jnp.where(any_on, base + _latest(onset, nbits), acc.last),
-        chatter=acc.chatter + jnp.sum(_popcount(chat), dtype=jnp.int32),
+        chatter=acc.chatter + jnp.sum(_popcount(chat), axis=0, dtype=jnp.int32),
     )
 
     o_ref = onset[ref]
@@ -189,20 +198,25 @@ def run_one(
     ref: int = 0,
     unroll: int = 1,
 ) -> RunResult:
-    """Integrate one run for ``n_transient + n_window`` steps and reduce it to statistics.
+    """Integrate one run, or a batch of runs, for ``n_transient + n_window`` steps and reduce
+    it to statistics.
 
-    state: initial ``LegState`` with x (L,), prot (L,).
-    p: ``StepParams`` of this run.
+    state: initial ``LegState`` with x (L, *B), prot (L, *B): legs first, any batch axes B
+        trailing (empty for one run). Legs-first keeps each leg's row contiguous over runs,
+        which vectorises the step ~4x better on CPU than a vmapped (runs, L) layout.
+    p: ``StepParams`` with leaves of shape B (dxp, dxr) and (K, L, L, *B) (alpha).
     n_transient, n_window: static step counts; a reference cycle is counted only when it
         starts at a step >= n_transient and closes before the end (``docs/euler-spec.md``).
     ref: static index of the reference leg; every other leg is phased against it.
     unroll: static ``lax.scan`` unroll factor of the per-step loops.
     """
-    legs = state.x.shape[0]
+    legs, batch = state.x.shape[0], state.x.shape[1:]
     phased = tuple(i for i in range(legs) if i != ref)
     dtype = state.x.dtype
     receivers = sorted({i for _, _, i in p.pattern})
-    can_chatter = jnp.asarray([i in receivers for i in range(legs)])
+    can_chatter = jnp.asarray([i in receivers for i in range(legs)]).reshape(
+        (legs,) + (1,) * len(batch)
+    )
 
     def dyn(s, _):
         return step(s, p)[0], None
@@ -210,27 +224,29 @@ def run_one(
     state, _ = jax.lax.scan(dyn, state, None, length=n_transient, unroll=unroll)
 
     def inner(carry, _):
-        x, hist = carry
-        s, onset, peps = step(LegState(x, (hist & _u64(1)) == 1), p)
-        chat = onset & can_chatter & (peps > p.iaep)
+        x, t, hist = carry
+        s0 = LegState(x, (hist & _u64(1)) == 1, t)
+        s, onset, peps = step(s0, p)
+        aeps = aep(s0, p) if has_aep_channel(p) else p.iaep  # CSE'd with the step's own
+        chat = onset & can_chatter & (peps > aeps)
         hist = (hist << _u64(1)) | s.prot.astype(jnp.uint64)
         hist = hist | (chat.astype(jnp.uint64) << _u64(_CHAT))
-        return (s.x, hist), None
+        return (s.x, s.t, hist), None
 
     def run_block(carry, nbits: int):
-        x, prot, acc, base = carry
-        (x, hist), _ = jax.lax.scan(
-            inner, (x, prot.astype(jnp.uint64)), None, length=nbits, unroll=unroll
+        x, t, prot, acc, base = carry
+        (x, t, hist), _ = jax.lax.scan(
+            inner, (x, t, prot.astype(jnp.uint64)), None, length=nbits, unroll=unroll
         )
         acc = _decode(acc, hist, base, nbits, ref, phased)
-        return (x, (hist & _u64(1)) == 1, acc, base + nbits)
+        return (x, t, (hist & _u64(1)) == 1, acc, base + nbits)
 
-    carry = (state.x, state.prot, _init_acc(legs, len(phased), dtype), jnp.int32(0))
+    carry = (state.x, state.t, state.prot, _init_acc(legs, len(phased), dtype, batch), jnp.int32(0))
     n_blocks, rest = divmod(n_window, BLOCK)
     carry, _ = jax.lax.scan(lambda c, _: (run_block(c, BLOCK), None), carry, None, length=n_blocks)
     if rest:
         carry = run_block(carry, rest)
-    x, prot, acc, _ = carry
+    x, _, prot, acc, _ = carry
 
     phase, resultant = circular_summary(acc.s_cos, acc.s_sin, acc.cycles)
     return RunResult(
@@ -256,12 +272,14 @@ def run_batch(
     ref: int = 0,
     unroll: int = 1,
 ) -> RunResult:
-    """``run_one`` vmapped over a leading run axis of every array leaf (the one batching
-    boundary of the package). Not jitted: see ``compiled_batch``."""
-    fn = lambda s, q: run_one(  # noqa: E731
-        s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
-    )
-    return jax.vmap(fn, in_axes=(0, 0))(state, p)
+    """``run_one`` over a leading run axis of every array leaf (the one batching boundary of
+    the package): the run axis is moved last, so ``run_one`` works on contiguous per-leg rows,
+    and moved back in the results. Not jitted: see ``compiled_batch``."""
+    last = lambda a: None if a is None else jnp.moveaxis(a, 0, -1)  # noqa: E731
+    state = LegState(last(state.x), last(state.prot), last(state.t))
+    p = dataclasses.replace(p, alpha=last(p.alpha))
+    res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll)
+    return jax.tree_util.tree_map(last, res)
 
 
 _CACHE: dict = {}
@@ -330,6 +348,35 @@ def pair_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
         pattern=((cfg.mechanism - 1, 0, 1),),
     )  # fmt: skip
     return LegState(x, prot), params, shape
+
+
+def network_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
+    """Flat runs of a network sweep, in C order over ``(alpha, vbar, ic)``.
+
+    ``alpha`` values scale the swept coupling groups (``legjax.network``); initial state
+    ``ic`` is the same for every (alpha, vbar) (``Network.initial_states``). Returns
+    numpy-backed ``(state, params, grid_shape)`` with a leading run axis.
+    """
+    net = cfg.network
+    dtype = np.dtype(cfg.dtype)
+    x0, prot0 = net.initial_states(cfg.ipep, cfg.iaep)
+    na, nv, ni = len(cfg.alpha), len(cfg.vbar), net.n_ic
+    shape = (na, nv, ni)
+    tensors = np.stack([np.stack([net.tensor(v, a) for v in cfg.vbar]) for a in cfg.alpha])
+    runs = na * nv * ni
+    alpha = np.broadcast_to(tensors[:, :, None], (na, nv, ni, *tensors.shape[2:]))
+    alpha = alpha.reshape(runs, *tensors.shape[2:]).astype(dtype)
+    vbar = np.broadcast_to(cfg.vbar[None, :, None], shape).ravel()
+    dxr = ((-vbar * cfg.vp) * cfg.dt).astype(dtype)
+    dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
+    x = np.broadcast_to(x0, (na * nv, *x0.shape)).reshape(runs, -1).astype(dtype)
+    prot = np.broadcast_to(prot0, (na * nv, *prot0.shape)).reshape(runs, -1)
+    durations = tuple((j, i, int(np.floor(d / cfg.dt + 1e-9))) for j, i, d in net.durations())
+    params = StepParams(
+        dxp=dxp, dxr=dxr, alpha=alpha, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+        pattern=coupling_pattern(alpha), durations=durations,
+    )  # fmt: skip
+    return LegState(x, prot, initial_timer(x, prot, params)), params, shape
 
 
 def _take(tree, lo: int, hi: int, size: int):

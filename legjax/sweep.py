@@ -23,10 +23,12 @@ def run_sweep(cfg: Config, progress: Callable[[int, int], None] | None = None):
         # attributes); max_events bounds the switches per cycle.
         extra = {"dt": float("nan"), "max_events": cfg.max_events}
     else:
-        state, params, shape = simulate.pair_grid(cfg)
+        grid = simulate.pair_grid if cfg.network is None else simulate.network_grid
+        state, params, shape = grid(cfg)
+        ref = 0 if cfg.network is None else cfg.network.ref
         results = simulate.run_chunks(
             state, params, n_transient=cfg.n_transient, n_window=cfg.n_window,
-            chunk_size=cfg.chunk_size, progress=progress,
+            chunk_size=cfg.chunk_size, ref=ref, progress=progress,
         )  # fmt: skip
         extra = {}
     wall = time.perf_counter() - t0

@@ -135,7 +135,8 @@ def _sweep(args) -> int:
     from legjax import reduce
 
     cfg, out = _load(args)
-    runs = len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar) * len(cfg.x0)
+    runs = cfg.n_runs
+    legs = 2 if cfg.network is None else len(cfg.network.legs)
     steps = cfg.n_transient + cfg.n_window
     bar, progress = _bar(args, runs, "run", "sweep")
     t0 = time.perf_counter()
@@ -148,8 +149,17 @@ def _sweep(args) -> int:
     wall = time.perf_counter() - t0
     counts = {n: int((ds["status"].values == k).sum()) for k, n in enumerate(reduce.STATUS)}
     shown = ", ".join(f"{n} {c}" for n, c in counts.items() if c)
-    print(f"wrote {out}: {runs} runs x {steps} steps ({shown}) in {wall:.1f} s, "
-          f"{2 * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
+    what = "run statuses" if cfg.network is None else "(run, leg) statuses"
+    rate = "" if cfg.method == "exact" else (
+        f", {legs * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
+    print(f"wrote {out}: {runs} runs x {legs} legs x {steps} steps ({what}: {shown}) "
+          f"in {wall:.1f} s{rate}")  # fmt: skip
+    if "clusters" in ds:
+        many = ds["clusters"].where(ds["clusters"] > 1, drop=True)
+        if many.size:
+            parts = [f"vbar {float(v):.3g}: {int(n)}" for v, n in
+                     zip(many["vbar"].values, many.values.max(axis=0), strict=True)]  # fmt: skip
+            print("multistable slices (distinct phase clusters): " + ", ".join(parts))
     return 0
 
 
@@ -173,7 +183,7 @@ def _info(args) -> int:
     ds = legjax.open_cube(args.cube)
     print(f"{args.cube}")
     print("dims: " + ", ".join(f"{d}={n}" for d, n in ds.sizes.items()))
-    for name in ("start", "alpha", "vbar"):
+    for name in ("start", "alpha", "vbar", "leg"):
         if name in ds.coords:
             v = ds[name].values
             print(f"  {name}: {len(v)} values" + (f", {v[0]} .. {v[-1]}" if len(v) else ""))
@@ -183,7 +193,7 @@ def _info(args) -> int:
         print("status: " + ", ".join(f"{n} {int((st == k).sum())}"
                                      for k, n in enumerate(reduce.STATUS)))  # fmt: skip
     for k, v in ds.attrs.items():
-        if k != "config":
+        if k not in ("config", "network_toml"):
             print(f"  {k}: {v}")
     if "config" in ds.attrs:
         print("config:\n" + "\n".join("  " + line for line in ds.attrs["config"].splitlines()))

@@ -54,6 +54,7 @@ OPTIONAL: dict[str, dict[str, Any]] = {
     "integrate": {"max_events": 64},
     "network": {"legs": None, "couplings": None, "reference": _network.DEFAULT_REFERENCE},
     "sweep": {"group": "all"},
+    "reduce": {"cluster_tol": 0.02, "cluster_min_size": 2},
 }
 _GRID_KEYS = {"start", "stop", "num"}
 _IC_KEYS = {"num", "start"}
@@ -105,6 +106,8 @@ class Config:
     max_events: int
     data: dict = dataclasses.field(repr=False, compare=False)
     network: _network.Network | None = dataclasses.field(default=None, compare=False)
+    cluster_tol: float = 0.02
+    cluster_min_size: int = 2
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -281,6 +284,15 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     bin_width = _num("reduce.bin_width", red["bin_width"])
     if not 0 < bin_width <= 1:
         raise ConfigError(f"reduce.bin_width must lie in (0, 1], got {bin_width}")
+    if network is not None:  # multistability counts exist for networks only
+        for key, value in OPTIONAL["reduce"].items():
+            red.setdefault(key, value)
+    cluster_tol = _num("reduce.cluster_tol", red.get("cluster_tol", 0.02))
+    if not 0 < cluster_tol < 0.5:
+        raise ConfigError(f"reduce.cluster_tol must lie in (0, 0.5) cycles, got {cluster_tol}")
+    cluster_min = red.get("cluster_min_size", 2)
+    if isinstance(cluster_min, bool) or not isinstance(cluster_min, int) or cluster_min < 1:
+        raise ConfigError(f"reduce.cluster_min_size must be an integer >= 1, got {cluster_min!r}")
     path = out["path"]
     if not isinstance(path, str) or not path:
         raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
@@ -294,6 +306,7 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
         method=method, dt=dt, transient=transient, window=window, dtype=dtype,
         bin_width=bin_width, path=path, chunk_size=chunk, n_transient=n_transient,
         n_window=n_window, max_events=max_events, data=full, network=network,
+        cluster_tol=cluster_tol, cluster_min_size=cluster_min,
     )  # fmt: skip
 
 

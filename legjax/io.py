@@ -161,6 +161,25 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
             {"long_name": f"initial position of {net.reference}"},
         )
         data["v0_reference"] = ("ic", sign[:, net.ref], v_attrs)
+        tol, least = cfg.cluster_tol, cfg.cluster_min_size
+        how = (
+            f"single-linkage clusters of per-run mean phases, linked within {tol:g} cycles "
+            f"on the circle; clusters of fewer than {least} runs not counted"
+        )
+        data["clusters"] = (
+            ("alpha", "vbar"),
+            reduce.clusters(phase, tol, least),
+            {
+                "long_name": "distinct asymptotic phase states (all phased legs "
+                "jointly, max norm on the torus)",
+                "method": how,
+            },
+        )
+        data["clusters_leg"] = (
+            ("alpha", "vbar", "leg"),
+            reduce.clusters(np.moveaxis(phase, 2, -1)[..., None], tol, least),
+            {"long_name": "distinct asymptotic phases of each leg", "method": how},
+        )
         import tomli_w
 
         attrs.update(

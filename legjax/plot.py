@@ -30,9 +30,10 @@ def _pyplot():
     return plt
 
 
-def density_panel(ax, ds, start, alpha, *, vmax_quantile: float = 0.99):
-    """Draw ``density(phi, vbar)`` of ``ds`` at one (start, alpha) on ``ax``: vbar across, phi
-    up, grey scale with brighter = denser (Fig. 4B1). Returns the ``QuadMesh``.
+def density_panel(ax, ds, start, alpha, *, leg=None, vmax_quantile: float = 0.99):
+    """Draw ``density(phi, vbar)`` of ``ds`` at one (start, alpha) on ``ax`` (network cubes:
+    start None, one ``leg``): vbar across, phi up, grey scale with brighter = denser (Fig.
+    4B1). Returns the ``QuadMesh``.
 
     The colour scale saturates at the ``vmax_quantile`` of the panel's positive densities,
     since neutrally stable continua concentrate a few bins far above the rest.
@@ -42,7 +43,8 @@ def density_panel(ax, ds, start, alpha, *, vmax_quantile: float = 0.99):
         phi_edges = np.append(ds["phi_bounds"].values[:, 0], ds["phi_bounds"].values[-1, 1])
     else:  # e.g. a theory cube that carries only the bin centres
         phi_edges = _edges(ds["phi"].values)
-    d = ds["density"].sel(start=start, alpha=alpha).transpose("phi", "vbar").values
+    at = {k: v for k, v in (("start", start), ("alpha", alpha), ("leg", leg)) if v is not None}
+    d = ds["density"].sel(at).transpose("phi", "vbar").values
     pos = d[np.isfinite(d) & (d > 0)]
     vmax = np.quantile(pos, vmax_quantile) if pos.size else 1.0
     mesh = ax.pcolormesh(_edges(vb), phi_edges, np.nan_to_num(d), cmap="gray", vmin=0,
@@ -50,7 +52,7 @@ def density_panel(ax, ds, start, alpha, *, vmax_quantile: float = 0.99):
     ax.set_xlim(_edges(vb)[0], _edges(vb)[-1])
     ax.set_ylim(0, 1)
     ax.set_xlabel(r"$\bar v$")
-    ax.set_ylabel(rf"$\phi^*_{_START_SUB.get(start, start)}$")
+    ax.set_ylabel(r"$\phi^*$" if start is None else rf"$\phi^*_{_START_SUB.get(start, start)}$")
     return mesh
 
 
@@ -64,9 +66,71 @@ def _save(fig, out: str | Path) -> Path:
     return out
 
 
+def discussion_curves(leg: str, reference: str, vbar: np.ndarray) -> np.ndarray | None:
+    """The paper's predicted asymptotic phase (Sect. 6) of a hexapod ``leg`` against
+    ``reference`` = L3, or None: L2 at vbar/(vbar+1) (the rising edge, corrected from the
+    printed vbar(vbar+1), ``docs/theory.md``), L1 at 2 vbar/(vbar+1) mod 1, R3 at 1/2."""
+    if reference != "L3":
+        return None
+    vbar = np.asarray(vbar, float)
+    curves = {"L2": vbar / (vbar + 1), "L1": np.mod(2 * vbar / (vbar + 1), 1.0),
+              "R3": np.full_like(vbar, 0.5)}  # fmt: skip
+    return curves.get(leg)
+
+
+def plot_network(ds, out: str | Path, *, alpha=None, vmax_quantile: float = 0.99) -> Path:
+    """Fig. 2 layout for a network cube: one density panel per phased leg (phase relative to
+    the reference leg), the hexapod's legs placed as on the body (rows front to back, L left,
+    R right, the reference's panel left empty), other networks in a row-major grid. The
+    discussion's curves (``discussion_curves``) are overlaid as thin lines."""
+    plt = _pyplot()
+    legs = [str(v) for v in ds["leg"].values]
+    ref = ds.attrs.get("reference_leg", "")
+    alpha = float(ds["alpha"].values[0]) if alpha is None else alpha
+    body = [f"{s}{i}" for s in "LR" for i in (1, 2, 3)]
+    if set(legs) | {ref} == set(body):
+        place = {leg: (int(leg[1]) - 1, "LR".index(leg[0])) for leg in legs}
+        nrow, ncol = 3, 2
+    else:
+        ncol = min(3, len(legs))
+        nrow = -(-len(legs) // ncol)
+        place = {leg: divmod(k, ncol) for k, leg in enumerate(legs)}
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 2.7 * nrow), squeeze=False,
+                             constrained_layout=True)  # fmt: skip
+    used = set()
+    for leg in legs:
+        r, c = place[leg]
+        ax = axes[r, c]
+        used.add((r, c))
+        density_panel(ax, ds, None, alpha, leg=leg, vmax_quantile=vmax_quantile)
+        curve = discussion_curves(leg, ref, ds["vbar"].values)
+        if curve is not None:
+            v = ds["vbar"].values.astype(float)
+            jump = np.flatnonzero(np.abs(np.diff(curve)) > 0.5) + 1  # mod-1 wrap: no line
+            ax.plot(np.insert(v, jump, np.nan), np.insert(curve, jump, np.nan),
+                    color="tab:red", lw=0.5, ls=(0, (4, 3)), alpha=0.9)  # fmt: skip
+        ax.set_title(f"{leg} (relative to {ref})", fontsize=9)
+    for r in range(nrow):
+        for c in range(ncol):
+            if (r, c) not in used:
+                axes[r, c].axis("off")
+    if ref in body and len(place) == 5:  # the hexapod's reference leg has its own cell
+        ax = axes[int(ref[1]) - 1, "LR".index(ref[0])]
+        ax.text(0.5, 0.5, f"{ref}: reference leg", ha="center", va="center", fontsize=9,
+                transform=ax.transAxes)  # fmt: skip
+    meta = (
+        f"{ds.attrs.get('network', '')} network, alpha = {alpha:g}, "
+        f"{ds.attrs.get('method', '')}, dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs"
+    )
+    fig.suptitle(f"p($\\phi^*$) ({meta})", fontsize=10)
+    return _save(fig, out)
+
+
 def plot_cube(ds, out: str | Path, *, vmax_quantile: float = 0.99) -> Path:
     """Draw ``density`` of a cube: one panel per (start, alpha), phi against vbar, grey scale
-    (``density_panel``)."""
+    (``density_panel``); a network cube (with a ``leg`` dim) as ``plot_network``."""
+    if "leg" in ds.dims:
+        return plot_network(ds, out, vmax_quantile=vmax_quantile)
     plt = _pyplot()
     starts, alphas = list(ds["start"].values), list(ds["alpha"].values)
     fig, axes = plt.subplots(

@@ -88,3 +88,33 @@ def status(cycles: np.ndarray, chatter: np.ndarray, finite: np.ndarray) -> np.nd
     s = np.where(cycles == 0, NEVER_DEFINED, OK)
     s = np.where(chatter > 0, CHATTER, s)
     return np.where(finite, s, NON_FINITE).astype(np.int8)
+
+
+def clusters(phase: np.ndarray, tol: float, min_size: int = 1) -> np.ndarray:
+    """Number of distinct clusters of per-run mean phases (multistability, Fig. 2).
+
+    phase: (..., runs, legs) in [0, 1), NaN for undefined runs (left out). Two runs are
+    linked when their phases differ by at most ``tol`` cycles on the circle in *every* leg
+    (max norm on the torus); clusters are the connected components of that graph (single
+    linkage, so a continuum of neutrally stable phases is one cluster, however wide).
+    Components with fewer than ``min_size`` runs are not counted. Returns (...) int.
+    """
+    phase = np.asarray(phase, float)
+    flat = phase.reshape(-1, *phase.shape[-2:])
+    out = np.zeros(len(flat), np.int64)
+    for s, ph in enumerate(flat):
+        ph = ph[~np.isnan(ph).any(axis=1)]
+        if not len(ph):
+            continue
+        d = np.abs(circ_distance(ph[:, None, :], ph[None, :, :])).max(axis=-1)
+        label = np.full(len(ph), -1)
+        for seed in range(len(ph)):
+            if label[seed] >= 0:
+                continue
+            label[seed], stack = seed, [seed]
+            while stack:
+                new = np.flatnonzero((d[stack] <= tol).any(axis=0) & (label < 0))
+                label[new] = seed
+                stack = list(new)
+        out[s] = int((np.bincount(label) >= min_size).sum())
+    return out.reshape(phase.shape[:-2])

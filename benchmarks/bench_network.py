@@ -1,0 +1,360 @@
+"""By-hand benchmark of the Euler engine on the hexapod network (the Fig. 2 protocol) against
+the vectorised numpy baseline (``legjax.reference``), measured in the same process on the same
+inputs. Not run in CI.
+
+1. The Fig. 2 protocol: the hexapod preset (6 legs, reference L3), 50 vbar x 100 seeded
+   initial states = 5,000 runs, dt = 0.01, transient 100 + window 200 = 30,000 steps.
+   JAX float64 and float32, numpy float64. Wall time is the best of ``--repeats`` calls (JAX:
+   after a first, compiling call; compile ~= first call - best call). The float64 JAX results
+   are checked against numpy's (phase max |difference|, ``cycles`` equal), so the two timed
+   the same computation. The issue's targets (<= 2.4 s after compilation in float64, i.e. 5x
+   numpy; stretch 1 s) are printed beside the measurement.
+2. Peak RSS of a fresh child process (this script in its hidden ``--child`` mode) at two window
+   lengths on the same grid, to show that memory does not grow with the number of steps.
+
+Usage::
+
+    python benchmarks/bench_network.py                  # full protocol (a few minutes)
+    python benchmarks/bench_network.py --quick          # smoke test, 10 vbar x 20 ICs
+    python benchmarks/bench_network.py --markdown results/bench_network.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+# legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
+from legjax import config, reference, simulate
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_euler import (  # noqa: E402  (the shared helpers of the Euler benchmark)
+    Case,
+    Timing,
+    agreement,
+    fmt_rate,
+    fmt_ratio,
+    fmt_s,
+    machine_info,
+    measure,
+    peak_rss_mib,
+    render,
+    timed,
+)
+
+FULL_GRID = (50, 100)  # (vbar, seeded initial states), the Fig. 2 caption
+QUICK_GRID = (10, 20)
+MEMORY_WINDOWS = (100.0, 400.0)
+TRANSIENT = 100.0
+WINDOW = 200.0
+DT = 0.01
+TARGET_S = 2.4  # the issue's target for the full protocol after compilation, float64 (5x numpy)
+TARGET_RATIO = 5.0
+STRETCH_S = 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# setup
+
+
+def make_config(grid: tuple[int, int], *, dtype: str, window: float = WINDOW) -> config.Config:
+    """The Fig. 2 protocol config (hexapod preset) on ``grid = (n_vbar, n_ic)``."""
+    n_vbar, n_ic = grid
+    return config.from_dict(
+        {
+            "network": {"preset": "hexapod"},
+            "sweep": {
+                "vbar": {"start": 0.1, "stop": 1.0, "num": n_vbar},
+                "ic": {"num": n_ic, "seed": 0},
+            },
+            "integrate": {"dt": DT, "transient": TRANSIENT, "window": window, "dtype": dtype},
+            "run": {"chunk_size": 8192},
+        }
+    )
+
+
+def jax_case(cfg: config.Config) -> Case:
+    state, params, _ = simulate.network_grid(cfg)
+    ref = cfg.network.ref
+
+    def call() -> dict[str, np.ndarray]:
+        return simulate.run_chunks(
+            state,
+            params,
+            n_transient=cfg.n_transient,
+            n_window=cfg.n_window,
+            chunk_size=cfg.chunk_size,
+            ref=ref,
+        )
+
+    return Case(cfg, state.x.shape[0], state.x.shape[1], call)
+
+
+def numpy_case(cfg: config.Config) -> Case:
+    state, params, _ = simulate.network_grid(cfg)
+    alpha = np.asarray(params.alpha)
+    # The baseline knows the paper's three PEP channels only (M1, M2, M3); the hexapod preset
+    # uses no other (no M4 targeting, no M2 "duration" timer), so nothing is dropped.
+    if np.any(alpha[:, 3:] != 0) or params.durations:
+        raise ValueError("the numpy baseline covers channels M1..M3 only")
+    alpha3 = np.ascontiguousarray(alpha[:, :3])
+
+    def call() -> dict[str, np.ndarray]:
+        return reference.run(
+            state.x,
+            state.prot,
+            params.dxp,
+            params.dxr,
+            alpha3,
+            iaep=params.iaep,
+            ipep=params.ipep,
+            c=params.c,
+            n_transient=cfg.n_transient,
+            n_window=cfg.n_window,
+            ref=cfg.network.ref,
+            dtype=cfg.dtype,
+        )
+
+    return Case(cfg, state.x.shape[0], state.x.shape[1], call)
+
+
+def same_computation(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> tuple[bool, str]:
+    """``(identical, text)``: max |phase difference| (plain, not circular) where both are
+    finite, whether the NaN patterns match, and whether ``cycles`` are equal entry by entry."""
+    pa, pb = np.asarray(a["phase"], np.float64), np.asarray(b["phase"], np.float64)
+    nan_same = bool(np.array_equal(np.isnan(pa), np.isnan(pb)))
+    both = np.isfinite(pa) & np.isfinite(pb)
+    dmax = float(np.abs(pa[both] - pb[both]).max()) if both.any() else 0.0
+    ca, cb = np.asarray(a["cycles"]), np.asarray(b["cycles"])
+    cyc_same = bool(np.array_equal(ca, cb))
+    frac = float(np.mean(ca == cb))
+    text = (
+        f"phase max abs diff {dmax:.1e}, NaN pattern {'equal' if nan_same else 'DIFFERS'}, "
+        f"cycles {'equal' if cyc_same else f'DIFFER ({100 * frac:.2f}% equal)'}"
+    )
+    return nan_same and cyc_same and dmax < 1e-9, text
+
+
+def grid_text(grid: tuple[int, int], case: Case) -> str:
+    nt, nw = case.cfg.n_transient, case.cfg.n_window
+    return (
+        f"hexapod preset (reference {case.cfg.network.reference}), {grid[0]} vbar x {grid[1]} "
+        f"seeded ICs = {case.runs:,} runs, {nt:,} + {nw:,} = {nt + nw:,} steps x {case.legs} "
+        f"legs = {case.leg_steps:.3g} leg-steps"
+    )
+
+
+def host_note() -> str:
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = " / ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    return (
+        f"Note: timed on a {usable}-core machine that may be shared with other jobs (load "
+        f"average 1/5/15 min at start: {load}); walls are best-of-N to damp interference, "
+        "but absolute numbers can still vary between runs.\n"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# the two sections
+
+
+def target_cell(wall: float, numpy_wall: float, full: bool) -> str:
+    ratio = numpy_wall / wall
+    parts = [f"5x numpy: {'met' if ratio >= TARGET_RATIO else 'NOT met'} ({ratio:.1f}x)"]
+    if full:
+        parts.insert(0, f"<= {TARGET_S:g} s: {'met' if wall <= TARGET_S else 'NOT met'}")
+        parts.append(f"stretch <= {STRETCH_S:g} s: {'met' if wall <= STRETCH_S else 'not met'}")
+    return "; ".join(parts)
+
+
+def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bool]:
+    """Section 1; returns the table and whether float64 JAX equals numpy."""
+    cases: dict[str, Case] = {}
+    timings: dict[str, Timing] = {}
+    for key, make, dtype, warmup in (
+        ("jax-float64", jax_case, "float64", True),
+        ("jax-float32", jax_case, "float32", True),
+        ("numpy-float64", numpy_case, "float64", False),
+    ):
+        print(f"  fig2 {key} ...", file=sys.stderr, flush=True)
+        cases[key] = make(make_config(grid, dtype=dtype))
+        timings[key] = measure(cases[key], repeats, warmup=warmup)
+    base = timings["numpy-float64"]
+    identical, check = same_computation(timings["jax-float64"].results, base.results)
+    rows = []
+    for key in ("jax-float64", "jax-float32", "numpy-float64"):
+        t, case = timings[key], cases[key]
+        engine, dtype = key.split("-")
+        is_jax = engine == "jax"
+        if key == "jax-float64":
+            vs = check
+        elif is_jax:
+            vs = agreement(t.results, base.results) + " (vs numpy float64)"
+        else:
+            vs = "(baseline)"
+        rows.append(
+            [
+                "JAX" if is_jax else "numpy",
+                dtype,
+                fmt_s(t.wall),
+                fmt_s(t.compile) if is_jax else "-",
+                fmt_rate(case.leg_steps / t.wall),
+                fmt_ratio(base.wall / t.wall),
+                target_cell(t.wall, base.wall, full) if key == "jax-float64" else "-",
+                vs,
+            ]
+        )
+    targets = (
+        f"Targets (issue): <= {TARGET_S:g} s after compilation in float64 (5x numpy), stretch "
+        f"{STRETCH_S:g} s"
+        + ("." if full else "; the absolute ones apply to the full grid, not to --quick.")
+    )
+    text = render(
+        "1. Fig. 2 protocol (hexapod preset)",
+        [
+            "engine",
+            "dtype",
+            "wall [s]",
+            "compile [s]",
+            "leg-steps/s",
+            "numpy f64 / wall",
+            "target",
+            "vs numpy",
+        ],
+        rows,
+        f"Grid: {grid_text(grid, cases['numpy-float64'])}. Wall: best of {repeats} (JAX: after "
+        "the compiling call). Compile ~= first call - best call. leg-steps/s = runs x steps x "
+        f"legs / wall. {targets} Float64 JAX vs numpy: "
+        f"{'IDENTICAL' if identical else 'NOT IDENTICAL'} ({check}).",
+    )
+    return text, identical
+
+
+def run_child(engine: str, grid: tuple[int, int], window: float) -> dict[str, float]:
+    cmd = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--child",
+        engine,
+        "--child-grid",
+        str(grid[0]),
+        str(grid[1]),
+        "--child-window",
+        repr(window),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"child {cmd} failed ({proc.returncode}):\n{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_memory(grid: tuple[int, int]) -> str:
+    rows = []
+    source = "ru_maxrss"
+    for engine in ("jax", "numpy"):
+        for window in MEMORY_WINDOWS:
+            print(f"  memory {engine:5s} window {window:g} ...", file=sys.stderr, flush=True)
+            r = run_child(engine, grid, window)
+            source = str(r["peak_source"])
+            rows.append(
+                [
+                    "JAX" if engine == "jax" else "numpy",
+                    f"{window:g}",
+                    f"{int(r['steps']):,}",
+                    f"{r['setup_mib']:.0f}",
+                    f"{r['peak_mib']:.0f}",
+                    f"{r['peak_mib'] - r['setup_mib']:+.0f}",
+                    fmt_s(r["wall"]),
+                ]
+            )
+    return render(
+        "2. Peak memory vs number of steps (float64, hexapod)",
+        [
+            "engine",
+            "window",
+            "steps",
+            "after setup [MiB]",
+            "peak [MiB]",
+            "run adds [MiB]",
+            "wall [s]",
+        ],
+        rows,
+        f"Each row is a fresh child process (`{Path(__file__).name} --child ...`, same grid as "
+        f"section 1, transient {TRANSIENT:g}) making one call (JAX: compile + run). Peak and "
+        f"setup (after imports and grid construction) are the child's {source} "
+        "(see `bench_euler.peak_rss_mib`).",
+    )
+
+
+def child_main(engine: str, grid: tuple[int, int], window: float) -> None:
+    """Hidden mode: one run in this (fresh) process, then print its peak RSS as JSON."""
+    cfg = make_config(grid, dtype="float64", window=window)
+    case = jax_case(cfg) if engine == "jax" else numpy_case(cfg)
+    setup_maxrss, setup_hwm = peak_rss_mib()
+    wall, _ = timed(case.call)
+    maxrss, hwm = peak_rss_mib()
+    out = {
+        "steps": cfg.n_transient + cfg.n_window,
+        "wall": wall,
+        "setup_mib": setup_hwm if setup_hwm is not None else setup_maxrss,
+        "peak_mib": hwm if hwm is not None else maxrss,
+        "peak_source": "VmHWM" if hwm is not None else "ru_maxrss",
+    }
+    print(json.dumps(out))
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small grid (10 vbar x 20 ICs)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed repeats, best kept (3)")
+    ap.add_argument("--markdown", type=Path, metavar="PATH", help="also write tables here")
+    ap.add_argument("--child", choices=("jax", "numpy"), help=argparse.SUPPRESS)
+    ap.add_argument("--child-grid", type=int, nargs=2, default=FULL_GRID, help=argparse.SUPPRESS)
+    ap.add_argument("--child-window", type=float, default=WINDOW, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    if args.child:
+        child_main(args.child, tuple(args.child_grid), args.child_window)
+        return
+    grid = QUICK_GRID if args.quick else FULL_GRID
+    t0 = time.perf_counter()
+    parts: list[str] = []
+
+    def emit(text: str) -> None:
+        parts.append(text)
+        print(text, flush=True)
+
+    emit("# Network (Fig. 2) benchmark" + (" (--quick)" if args.quick else "") + "\n")
+    emit(host_note())
+    emit(machine_info())
+    fig2, identical = bench_fig2(grid, args.repeats, full=not args.quick)
+    emit(fig2)
+    emit(bench_memory(grid))
+    emit(f"Total benchmark time: {time.perf_counter() - t0:.1f} s\n")
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text("\n".join(parts))
+        print(f"wrote {args.markdown}", flush=True)
+    if not identical:
+        sys.exit("float64 JAX and numpy results differ: the timings are not of one computation")
+
+
+if __name__ == "__main__":
+    main()

@@ -71,7 +71,7 @@ def _numbers(kind):
 
 def _add_figure(sub) -> None:
     """``legjax figure NAME ...``: one sub-command per paper figure drawn from the theory."""
-    f = sub.add_parser("figure", help="draw a paper figure from the theory (fig3)")
+    f = sub.add_parser("figure", help="draw a figure: fig3 (theory), gait (footfall plot)")
     figs = f.add_subparsers(dest="figure", required=True, metavar="NAME")
     f3 = figs.add_parser("fig3", help="Fig. 3 A-E: trajectories, Sigma, Sigma*, phi*, p(phi*)")
     f3.add_argument("--mechanism", type=_numbers(int), default=1,
@@ -84,6 +84,16 @@ def _add_figure(sub) -> None:
     # argparse < 3.13 takes "-0.5,0.25" for an option (not a negative number by its regex);
     # read anything that starts with "-digit" or "-.digit" as a value, as 3.13 does
     f3._negative_number_matcher = re.compile(r"^-\.?\d")
+    g = figs.add_parser("gait", help="footfall plot of one run of a config's network")
+    g.add_argument("config", help="TOML config (any preset; see docs/config.md)")
+    g.add_argument("--vbar", type=float, required=True, help="normalized speed of the run")
+    g.add_argument("--ic", type=int, default=0, help="initial-state index (default: 0)")
+    g.add_argument("--alpha-index", type=int, default=0, help="index into sweep.alpha")
+    g.add_argument("--t-start", type=float, help="first time shown (default: the transient)")
+    g.add_argument("--duration", type=float, help="time shown (default: 5 uncoupled periods)")
+    g.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, value read as TOML (repeatable)")  # fmt: skip
+    g.add_argument("-o", "--output", help="PNG path (default: gait_<preset>_vbar<v>_ic<i>.png)")
 
 
 def _load(args, default_out=lambda p: p):
@@ -215,6 +225,9 @@ def _compare(args) -> int:
 def _figure(args) -> int:
     from legjax import figures
 
+    if args.figure == "gait":
+        return _gait(args)
+
     def tag(v):
         return "+".join(f"{x:g}" for x in (v if isinstance(v, tuple) else (v,)))
 
@@ -226,6 +239,24 @@ def _figure(args) -> int:
         print(f"legjax: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f"wrote {out}")
+    return 0
+
+
+def _gait(args) -> int:
+    import legjax
+    from legjax import gait
+
+    cfg = legjax.load_config(args.config, args.overrides)
+    out = args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png"
+    try:  # out-of-range ic, alpha index, times: bad input, not a crash
+        data = gait.gait_data(cfg, args.vbar, ic=args.ic, alpha_index=args.alpha_index,
+                              t_start=args.t_start, duration=args.duration)  # fmt: skip
+    except ValueError as e:
+        print(f"legjax: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    path = gait.plot_gait(data, out)
+    shown = ", ".join(f"{leg} {m:.3f}" for leg, m in zip(data.legs, data.measured, strict=True))
+    print(f"wrote {path}: duty factor 1/(vbar+1) = {data.duty_factor:.3f}; measured {shown}")
     return 0
 
 

@@ -235,3 +235,34 @@ def test_clusters_counts_separated_groups_on_the_torus():
     assert reduce.clusters(ph, 0.02, min_size=2) == 2
     assert reduce.clusters(ph[:, :1], 0.02) == 3  # first leg alone: {0,1}, {2,3,4}, {5}
     assert reduce.clusters(np.full((4, 2), np.nan), 0.02) == 0
+
+
+def test_network_cli_sweep_plot_gait_and_errors(tmp_path, capsys):
+    from legjax import cli
+
+    cfg = tmp_path / "hex.toml"
+    text = '[network]\npreset = "hexapod"\n[sweep]\nvbar = [0.5, 0.8]\nic = {num = 6, seed = 1}\n'
+    cfg.write_text(text + "[integrate]\ntransient = 30.0\nwindow = 40.0\n")
+    out = tmp_path / "hex.nc"
+    assert cli.main(["sweep", str(cfg), "-o", str(out), "-q"]) == 0
+    ds = __import__("legjax").open_cube(out)
+    assert ds["phase"].dims == ("alpha", "vbar", "ic", "leg")
+    assert ds["density"].dims == ("alpha", "vbar", "leg", "phi")
+    assert ds.attrs["reference_leg"] == "L3" and "couplings" in ds.attrs["network_toml"]
+    assert (
+        config.from_dict(__import__("tomllib").loads(ds.attrs["config"])).hash()
+        == (ds.attrs["config_hash"])
+    )  # the stored config rebuilds the same network
+    np.testing.assert_allclose(ds["density"].sum("phi") * ds.attrs["bin_width"], 1.0)
+    assert cli.main(["plot", str(out), "-o", str(tmp_path / "hex.png")]) == 0
+    assert (tmp_path / "hex.png").stat().st_size > 10_000
+    gait_png = tmp_path / "gait.png"
+    assert cli.main(["figure", "gait", str(cfg), "--vbar", "0.5", "-o", str(gait_png)]) == 0
+    assert gait_png.stat().st_size > 5_000
+    capsys.readouterr()
+    bad = tmp_path / "bad.toml"
+    entry = '{mechanism = 1, from = "L3", to = "L4", alpha = -0.6}'
+    bad.write_text(f'[network]\npreset = "hexapod"\ncouplings = [{entry}]\n')
+    assert cli.main(["sweep", str(bad), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "L4" in err and "Traceback" not in err

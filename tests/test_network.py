@@ -266,3 +266,14 @@ def test_network_cli_sweep_plot_gait_and_errors(tmp_path, capsys):
     assert cli.main(["sweep", str(bad), "-q"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "L4" in err and "Traceback" not in err
+
+
+def test_fig2_cross_body_multistability():
+    """The paper (Sect. 2): three distinct cross-body phase relationships for vbar ~ 0.75-0.8,
+    two for ~ 0.8-0.9, one elsewhere. legjax finds exactly that with the Fig. 2 protocol
+    (single-linkage clusters within 0.02 cycles, at least 2 of 100 runs), and the same counts
+    at dt = 0.005 and 0.0025 (docs/network.md), so they are dynamics, not Euler artefacts."""
+    ds = sweep.run_sweep(hexapod(sweep={"vbar": [0.6, 0.78, 0.85, 0.95], "ic": {"num": 100}}))
+    assert ds["clusters"].isel(alpha=0).values.tolist() == [1, 3, 2, 1]
+    r3 = ds["phase"].sel(leg="R3", vbar=0.85).isel(alpha=0).values
+    assert np.all(np.abs(r3 - 0.5) > 0.02) and 0.2 < np.mean(r3 > 0.5) < 0.8  # two states

@@ -1,6 +1,7 @@
-"""Euler integration of many runs: a jit-compiled ``lax.scan`` of ``model.step``, vmapped over
-runs, with the phase statistics streamed inside the scan (no trajectory is stored, so memory
-does not grow with the number of steps).
+"""Euler integration of many runs: a jit-compiled ``lax.scan`` of ``model.step``, batched over
+runs (legs-first: each leg's row contiguous over the runs, ``run_one``), with the phase
+statistics streamed inside the scan (no trajectory is stored, so memory does not grow with the
+number of steps).
 
 Streaming reducer (``docs/euler-spec.md``). The per-step cost of the statistics is a shift and
 two ORs on one 64-bit word per leg: bits 0..31 of ``hist`` hold the leg's protraction flag

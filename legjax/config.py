@@ -365,12 +365,11 @@ def _network_section(full: dict, user: dict) -> tuple[_network.Network, np.ndarr
     u_net, u_sw = user.get("network", {}), user.get("sweep", {})
     net = {k: v for k, v in full["network"].items() if k != "mechanism" or k in u_net}
     sw = dict(full["sweep"])
-    ic = dict(sw["ic"]) if "ic" in u_sw and isinstance(sw["ic"], dict) else {}
-    if "start" not in u_sw.get("ic", {}):
-        ic.pop("start", None)
-    if not isinstance(sw.get("ic"), dict) and "ic" in u_sw:
-        ic = sw["ic"]  # let parse name the problem
-    sw["ic"] = ic
+    ic = sw["ic"] if "ic" in u_sw else {}  # not the pair's default {num = 200, start = [...]}
+    user_ic = u_sw.get("ic")
+    if isinstance(ic, dict) and not (isinstance(user_ic, dict) and "start" in user_ic):
+        ic = {k: v for k, v in ic.items() if k != "start"}  # a --set on top of the default
+    sw["ic"] = ic  # anything else is the user's: parse names the problem
     try:
         network = _network.parse(net, sw, preset=net["preset"])
     except _network.NetworkError as e:

@@ -234,6 +234,9 @@ def parse(net: dict, sweep: dict, *, preset: str) -> Network:
     if "start" in ic:
         raise NetworkError("sweep.ic.start is for the pair preset; network initial states are "
                            "drawn from sweep.ic = {num, seed}")  # fmt: skip
+    for key in ic:
+        if key not in ("num", "seed"):
+            raise NetworkError(f"unknown key sweep.ic.{key}; allowed for networks: num, seed")
     num, seed = ic.get("num", 100), ic.get("seed", 0)
     for key, v, lo in (("num", num, 1), ("seed", seed, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:

@@ -98,11 +98,22 @@ def test_network_validation_names_the_problem(net, match):
         ({"sweep": {"ic": {"num": 5, "start": ["retraction"]}}}, "pair preset"),
         ({"sweep": {"ic": {"num": 0}}}, "num"),
         ({"integrate": {"method": "exact"}}, "pair preset only"),
+        ({"sweep": {"ic": 5}}, "must be a table"),
+        ({"sweep": {"ic": {"nmu": 5}}}, "unknown key sweep.ic.nmu"),
     ],
 )
 def test_network_sweep_validation(data, match):
     with pytest.raises(ConfigError, match=match):
         config.from_dict({"network": {"preset": "hexapod"}, **data})
+
+
+def test_set_overrides_on_a_network_do_not_inherit_pair_defaults(tmp_path):
+    path = tmp_path / "hex.toml"
+    path.write_text('[network]\npreset = "hexapod"\n')
+    cfg = config.load(path, ["sweep.ic.num=7", "sweep.group=contra_m3", "sweep.alpha=[0.5, 2]"])
+    assert cfg.network.n_ic == 7 and cfg.data["sweep"]["ic"] == {"num": 7, "seed": 0}
+    assert cfg.network.scaled == ("contra_m3",) and cfg.alpha.tolist() == [0.5, 2.0]
+    assert "mechanism" not in cfg.data["network"]
 
 
 def test_pair_rejects_network_keys():

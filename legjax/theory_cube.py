@@ -16,11 +16,16 @@ import numpy as np
 import xarray as xr
 
 from legjax import reduce, theory
-from legjax.config import Config
+from legjax.config import Config, ConfigError
 
 
 def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None) -> xr.Dataset:
     """Theoretical p(phi*) for every (start, alpha, vbar) of ``cfg`` (``theory.density``)."""
+    if cfg.network is not None:  # the return maps follow one sender and one receiver
+        raise ConfigError(
+            f'legjax theory handles the pair preset only, not network.preset = "{cfg.preset}": '
+            "the paper's return maps are those of one one-way coupled pair"
+        )
     shape = (len(cfg.starts), len(cfg.alpha), len(cfg.vbar))
     nphi = len(reduce.bin_centres(cfg.bin_width))
     dens = np.zeros((*shape, nphi))

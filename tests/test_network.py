@@ -288,3 +288,14 @@ def test_fig2_cross_body_multistability():
     assert ds["clusters"].isel(alpha=0).values.tolist() == [1, 3, 2, 1]
     r3 = ds["phase"].sel(leg="R3", vbar=0.85).isel(alpha=0).values
     assert np.all(np.abs(r3 - 0.5) > 0.02) and 0.2 < np.mean(r3 > 0.5) < 0.8  # two states
+
+
+def test_theory_rejects_networks_with_one_line(tmp_path, capsys):
+    from legjax import cli
+
+    path = tmp_path / "hex.toml"
+    path.write_text('[network]\npreset = "hexapod"\n')
+    assert cli.main(["theory", str(path), "-q", "-o", str(tmp_path / "t.nc")]) == 2
+    err = capsys.readouterr().err
+    assert "pair preset only" in err and err.count("\n") == 1
+    assert not (tmp_path / "t.nc").exists()

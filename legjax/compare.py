@@ -1,7 +1,8 @@
 """Distances between two density cubes: simulation against simulation or against theory.
 
 Array kernels first (plain numpy, phi on the last axis, any leading axes), then the labelled
-wrapper ``distances`` that aligns two cubes and returns a Dataset over (start, alpha, vbar),
+wrapper ``distances`` that aligns two cubes and returns a Dataset over their slice dims
+(``slice_dims``: (start, alpha, vbar) for a pair cube, (alpha, vbar, leg) for a network cube),
 then a text table and the paper-style side-by-side figure (Fig. 4 B1 | B2). Metrics and units:
 ``docs/compare.md``.
 
@@ -29,7 +30,8 @@ import xarray as xr
 from legjax import reduce
 from legjax.io import CubeError
 
-SLICE_DIMS = ("start", "alpha", "vbar")
+SLICE_DIMS = ("start", "alpha", "vbar")  # a pair cube's slices
+NETWORK_SLICE_DIMS = ("alpha", "vbar", "leg")  # a network cube's: no start, per phased leg
 _DIGITS = 12  # coords match after rounding to this many decimals (linspace vs list round-off)
 
 # ---------------------------------------------------------------------------------------------
@@ -124,12 +126,27 @@ def _source(ds: xr.Dataset, default: str) -> str:
     return os.fspath(ds.encoding.get("source", default))
 
 
-def _check(ds: xr.Dataset, name: str) -> None:
+def is_network(ds: xr.Dataset) -> bool:
+    """Whether ``ds`` (a cube or a ``distances`` result) is of a network: it has a ``leg`` dim."""
+    var = ds["density"] if "density" in ds else ds["w1"] if "w1" in ds else ds
+    return "leg" in var.dims
+
+
+def slice_dims(ds: xr.Dataset) -> tuple[str, ...]:
+    """The dims a cube's densities are sliced over: ``NETWORK_SLICE_DIMS`` for a network cube
+    (``leg`` in density's dims), else ``SLICE_DIMS``."""
+    return NETWORK_SLICE_DIMS if is_network(ds) else SLICE_DIMS
+
+
+def _check(ds: xr.Dataset, name: str) -> tuple[str, ...]:
+    """Raise ``CubeError`` unless ``ds`` has a density over its slice dims and phi; return them."""
     if "density" not in ds:
         raise CubeError(f"{name} holds no density variable: not a legjax cube")
-    missing = [d for d in (*SLICE_DIMS, "phi") if d not in ds["density"].dims]
+    dims = slice_dims(ds)
+    missing = [d for d in (*dims, "phi") if d not in ds["density"].dims]
     if missing:
         raise CubeError(f"{name}: density lacks dims {missing}: not a legjax cube")
+    return dims
 
 
 def _key(v) -> object:
@@ -137,15 +154,26 @@ def _key(v) -> object:
 
 
 def align(a: xr.Dataset, b: xr.Dataset) -> tuple[xr.Dataset, xr.Dataset]:
-    """The slices of ``a`` and ``b`` at their common (start, alpha, vbar), in ``a``'s order.
+    """The slices of ``a`` and ``b`` at their common slice coordinates (``slice_dims``: start,
+    alpha, vbar for pair cubes; alpha, vbar, leg for network cubes), in ``a``'s order.
 
-    Coordinates match exactly after rounding to 12 decimals; ``b``'s (and its phi centres,
-    equal to 1e-12) are then relabelled with ``a``'s so the two align in xarray. Raises
-    ``CubeError`` if the phi bins differ or no (start, alpha, vbar) is common to both.
+    Coordinates match exactly after rounding to 12 decimals (legs by name); ``b``'s (and its
+    phi centres, equal to 1e-12) are then relabelled with ``a``'s so the two align in xarray.
+    Raises ``CubeError`` if one is a pair cube and the other a network cube, if two network
+    cubes phase against different reference legs, if the phi bins differ or if some slice dim
+    has no value common to both.
     """
     na, nb = _source(a, "A"), _source(b, "B")
-    _check(a, na)
-    _check(b, nb)
+    dims = _check(a, na)
+    if _check(b, nb) != dims:
+        pair, net = (na, nb) if dims == SLICE_DIMS else (nb, na)
+        raise CubeError(
+            f"cannot compare a pair cube with a network cube ({pair} is a pair cube, "
+            f"{net} a network cube)"
+        )
+    ra, rb = a.attrs.get("reference_leg"), b.attrs.get("reference_leg")
+    if ra is not None and rb is not None and str(ra) != str(rb):
+        raise CubeError(f"{na} and {nb} phase against different reference legs ({ra} vs {rb})")
     bwa, bwb = _bin_width(a, na), _bin_width(b, nb)
     same_bins = (
         math.isclose(bwa, bwb, rel_tol=1e-12)
@@ -158,7 +186,7 @@ def align(a: xr.Dataset, b: xr.Dataset) -> tuple[xr.Dataset, xr.Dataset]:
             f"({a.sizes['phi']} of {bwa:g} vs {b.sizes['phi']} of {bwb:g})"
         )
     ia, ib = {}, {}
-    for dim in SLICE_DIMS:
+    for dim in dims:
         kb = {_key(v): i for i, v in enumerate(b[dim].values)}
         pairs = [(i, kb[_key(v)]) for i, v in enumerate(a[dim].values) if _key(v) in kb]
         if not pairs:
@@ -166,15 +194,17 @@ def align(a: xr.Dataset, b: xr.Dataset) -> tuple[xr.Dataset, xr.Dataset]:
         ia[dim], ib[dim] = (list(t) for t in zip(*pairs, strict=True))
     a2, b2 = a.isel(ia), b.isel(ib)
     # phi too: equal to 1e-12 is not equal to xarray, whose exact join would refuse them
-    return a2, b2.assign_coords({d: a2[d] for d in (*SLICE_DIMS, "phi")})
+    return a2, b2.assign_coords({d: a2[d] for d in (*dims, "phi")})
 
 
 def distances(a: xr.Dataset, b: xr.Dataset) -> xr.Dataset:
     """W1, L1, support overlap and band shift of ``b``'s densities against ``a``'s.
 
-    Returns a Dataset with ``w1, l1, overlap, band_shift`` over (start, alpha, vbar) at the
-    common coordinates (``align``), NaN where either slice has no mass; attributes name the
-    two methods and files and the bin width. See the kernels above for each metric.
+    Returns a Dataset with ``w1, l1, overlap, band_shift`` over the slice dims (``slice_dims``:
+    (start, alpha, vbar) for pair cubes, (alpha, vbar, leg) for network cubes) at the common
+    coordinates (``align``), NaN where either slice has no mass; attributes name the two
+    methods and files and the bin width (and, for networks, the network and reference leg).
+    See the kernels above for each metric.
     """
     a2, b2 = align(a, b)
     bw = _bin_width(a2, "A")
@@ -197,7 +227,7 @@ def distances(a: xr.Dataset, b: xr.Dataset) -> xr.Dataset:
                                  long_name="circular difference of modes, b minus a"),
         }
     )  # fmt: skip
-    ds = ds.transpose(*SLICE_DIMS, ...)
+    ds = ds.transpose(*slice_dims(a2), ...)
     ds.attrs.update(
         {
             "title": "legjax comparison of two density cubes",
@@ -210,24 +240,35 @@ def distances(a: xr.Dataset, b: xr.Dataset) -> xr.Dataset:
             "circle": "support is the circle of circumference n_bins * bin_width (docs/compare.md)",
         }
     )
+    if is_network(a2):
+        for k in ("network", "reference_leg"):
+            if k in a.attrs:
+                ds.attrs[k] = str(a.attrs[k])
     return ds
 
 
 def table(ds: xr.Dataset) -> str:
-    """A text table of ``distances(...)``: one row per slice sorted by (start, alpha, vbar),
-    then a summary line with the max and median W1 over the slices with a value."""
+    """A text table of ``distances(...)``: one row per slice, then a summary line with the max
+    and median W1 over the slices with a value.
+
+    Pair cubes: a ``start`` column, rows sorted by start (in the cube's order), alpha, vbar.
+    Network cubes: a ``leg`` column in its place, rows sorted by leg (in the cube's order, the
+    phased legs against the reference leg), alpha, vbar.
+    """
+    cat = "leg" if is_network(ds) else "start"  # the categorical slice dim, first column
     flat = ds[["w1", "l1", "overlap", "band_shift"]].to_dataframe().reset_index()
-    # start in the cube's order (retraction first, as the paper), alpha and vbar ascending
-    order = {str(s): i for i, s in enumerate(ds["start"].values)}
-    flat["_start"] = flat["start"].map(lambda v: order[str(v)])
-    flat = flat.sort_values(["_start", "alpha", "vbar"], kind="stable")
+    # start (leg) in the cube's order (retraction first, as the paper), alpha, vbar ascending
+    order = {str(s): i for i, s in enumerate(ds[cat].values)}
+    flat["_cat"] = flat[cat].map(lambda v: order[str(v)])
+    flat = flat.sort_values(["_cat", "alpha", "vbar"], kind="stable")
     a = f"{ds.attrs.get('method_a', '?')} {ds.attrs.get('file_a', '')}".strip()
     b = f"{ds.attrs.get('method_b', '?')} {ds.attrs.get('file_b', '')}".strip()
-    head = (f"{'start':<12} {'alpha':>9} {'vbar':>9} {'w1':>9} {'l1':>7} {'overlap':>7} "
+    head = (f"{cat:<12} {'alpha':>9} {'vbar':>9} {'w1':>9} {'l1':>7} {'overlap':>7} "
             f"{'band_shift':>10}")  # fmt: skip
     lines = [f"A: {a}", f"B: {b}", head]
     for r in flat.itertuples(index=False):
-        lines.append(f"{r.start!s:<12} {r.alpha:>9.4g} {r.vbar:>9.4g} {r.w1:>9.5f} {r.l1:>7.4f} "
+        c = getattr(r, cat)
+        lines.append(f"{c!s:<12} {r.alpha:>9.4g} {r.vbar:>9.4g} {r.w1:>9.5f} {r.l1:>7.4f} "
                      f"{r.overlap:>7.4f} {r.band_shift:>+10.4f}")  # fmt: skip
     w1 = flat["w1"].to_numpy(float)
     ok = np.isfinite(w1)
@@ -236,7 +277,7 @@ def table(ds: xr.Dataset) -> str:
         at = flat.iloc[i]
         lines.append(
             f"w1 over {ok.sum()} of {len(w1)} slices: max {w1[i]:.5f} "
-            f"(start={at['start']}, alpha={at['alpha']:g}, vbar={at['vbar']:g}), "
+            f"({cat}={at[cat]}, alpha={at['alpha']:g}, vbar={at['vbar']:g}), "
             f"median {np.median(w1[ok]):.5f} cycles; bin width {ds.attrs.get('bin_width', '?')}"
         )
     else:
@@ -250,22 +291,36 @@ def plot_side_by_side(
     out: str | os.PathLike,
     start: str | None = None,
     alpha: float | None = None,
+    leg: str | None = None,
 ) -> Path:
     """Write a PNG like the paper's Fig. 4 B1 | B2: the densities of ``a`` and ``b`` at one
-    (start, alpha), vbar across and phi up, and a thin panel of W1 against vbar.
+    (start, alpha) of pair cubes, or one (alpha, leg) of network cubes, vbar across and phi up,
+    and a thin panel of W1 against vbar.
 
-    ``start``/``alpha`` default to the first common ones; an ``alpha`` is matched to 12
-    decimals. The drawing lives in ``legjax.plot`` (the one module that imports matplotlib).
+    ``start`` (pairs), ``leg`` (networks) and ``alpha`` default to the first common ones; an
+    ``alpha`` is matched to 12 decimals. A ``start`` for network cubes or a ``leg`` for pair
+    cubes is a ``CubeError``. The drawing lives in ``legjax.plot`` (the one module that imports
+    matplotlib).
     """
     from legjax import plot
 
     a2, b2 = align(a, b)
-    start = str(a2["start"].values[0]) if start is None else start
-    if start not in [str(s) for s in a2["start"].values]:
-        raise CubeError(f"start {start!r} is not common to both cubes")
+    if is_network(a2):
+        if start is not None:
+            raise CubeError(f"network cubes have no start (got start {start!r}); pick a leg")
+        legs = [str(v) for v in a2["leg"].values]
+        leg = legs[0] if leg is None else str(leg)
+        if leg not in legs:
+            raise CubeError(f"leg {leg!r} is not common to both cubes (common: {legs})")
+    else:
+        if leg is not None:
+            raise CubeError(f"pair cubes have no leg (got leg {leg!r})")
+        start = str(a2["start"].values[0]) if start is None else start
+        if start not in [str(s) for s in a2["start"].values]:
+            raise CubeError(f"start {start!r} is not common to both cubes")
     if alpha is None:
         alpha = float(a2["alpha"].values[0])
     hit = [v for v in a2["alpha"].values if _key(v) == _key(alpha)]
     if not hit:
         raise CubeError(f"alpha {alpha:g} is not common to both cubes")
-    return plot.plot_comparison(a2, b2, distances(a, b), out, start=start, alpha=hit[0])
+    return plot.plot_comparison(a2, b2, distances(a, b), out, start=start, alpha=hit[0], leg=leg)

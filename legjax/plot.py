@@ -148,9 +148,10 @@ def plot_cube(ds, out: str | Path, *, vmax_quantile: float = 0.99) -> Path:
     return _save(fig, out)
 
 
-def plot_comparison(a, b, dist, out: str | Path, *, start, alpha) -> Path:
+def plot_comparison(a, b, dist, out: str | Path, *, start, alpha, leg=None) -> Path:
     """Fig. 4 B1 | B2 layout: ``a``'s and ``b``'s densities at (start, alpha) side by side and
-    a thin panel of ``dist.w1`` (from ``legjax.compare.distances``) against vbar.
+    a thin panel of ``dist.w1`` (from ``legjax.compare.distances``) against vbar. Network
+    cubes: ``start`` None and one ``leg`` (phase relative to the reference leg).
 
     ``a`` and ``b`` are aligned (``legjax.compare.align``): same vbar, so the panels share it.
     """
@@ -163,13 +164,14 @@ def plot_comparison(a, b, dist, out: str | Path, *, start, alpha) -> Path:
     )  # fmt: skip
     mech = a.attrs.get("mechanism", "?")
     for ax, ds, tag in ((axes[0], a, "A"), (axes[1], b, "B")):
-        density_panel(ax, ds, start, alpha)
+        density_panel(ax, ds, start, alpha, leg=leg)
         meta = ds.attrs.get("method", "?")
         if "dt" in ds.attrs and meta == "euler":
             meta += f", dt = {ds.attrs['dt']:g}"
         ax.set_title(f"{tag}: {meta}", fontsize=9)
     axes[1].set_ylabel("")
-    w1 = dist["w1"].sel(start=start, alpha=alpha)
+    at = {k: v for k, v in (("start", start), ("alpha", alpha), ("leg", leg)) if v is not None}
+    w1 = dist["w1"].sel(at)
     bw = float(dist.attrs.get("bin_width", np.nan))
     ax = axes[2]
     ax.plot(w1["vbar"].values, w1.values, "k.-", ms=3, lw=0.8)
@@ -182,6 +184,11 @@ def plot_comparison(a, b, dist, out: str | Path, *, start, alpha) -> Path:
     ax.set_xlabel(r"$\bar v$")
     ax.set_ylabel("W1 (cycles)")
     ax.set_title("W1(A, B)", fontsize=9)
-    fig.suptitle(rf"p($\phi^*$): M{mech}, $\alpha_{mech}$ = {alpha:g}, {start} starts",
-                 fontsize=10)  # fmt: skip
+    if leg is None:
+        title = rf"p($\phi^*$): M{mech}, $\alpha_{mech}$ = {alpha:g}, {start} starts"
+    else:
+        ref = a.attrs.get("reference_leg", "?")
+        net = a.attrs.get("network", "")
+        title = rf"p($\phi^*$): {net} network, {leg} relative to {ref}, $\alpha$ = {alpha:g}"
+    fig.suptitle(title, fontsize=10)
     return _save(fig, out)

@@ -276,3 +276,92 @@ def test_cli_compare_bad_input_is_one_line_and_exit_2(cubes, tmp_path, capsys):
         assert cli.main(["compare", *args]) == 2, args
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0] and err[0].startswith("legjax: error: "), err
+
+
+# ---------------------------------------------------------------------------------------------
+# Network cubes: slices over (alpha, vbar, leg), no start
+
+
+def network_cfg(**integrate):
+    return legjax.config.from_dict({
+        "network": {"preset": "hexapod"},
+        "sweep": {"vbar": [0.5, 0.8], "ic": {"num": 10, "seed": 1}},
+        "integrate": {"transient": 30.0, "window": 40.0, **integrate},
+    })  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def network_cubes():
+    """The hexapod at dt 0.01 (the default) and 0.005, same ICs (seed 1)."""
+    return legjax.run_sweep(network_cfg()), legjax.run_sweep(network_cfg(dt=0.005))
+
+
+def test_network_cube_against_itself_is_zero_everywhere(network_cubes):
+    a, _ = network_cubes
+    d = compare.distances(a, a)
+    assert d["w1"].dims == compare.NETWORK_SLICE_DIMS == ("alpha", "vbar", "leg")
+    assert d.sizes == {"alpha": 1, "vbar": 2, "leg": 5}
+    assert list(d["leg"].values) == list(a["leg"].values)
+    # every slice has mass (10 ICs binned per leg) and is at distance 0 from itself
+    assert np.all(d["w1"].values == 0.0)
+    assert np.all(d["l1"].values == 0.0) and np.all(d["band_shift"].values == 0.0)
+    assert np.allclose(d["overlap"].values, 1.0, rtol=0, atol=1e-14)
+    assert d.attrs["reference_leg"] == "L3" and d.attrs["network"] == "hexapod"
+
+
+def test_network_dt_halved_is_close_with_the_right_dims(network_cubes, tmp_path):
+    a, b = network_cubes
+    d = compare.distances(a, b)
+    assert d["w1"].dims == ("alpha", "vbar", "leg")
+    np.testing.assert_array_equal(d["vbar"].values, [0.5, 0.8])
+    assert [str(v) for v in d["leg"].values] == ["L1", "L2", "R1", "R2", "R3"]
+    w1 = d["w1"].values
+    assert np.all(np.isfinite(w1)) and np.all((w1 >= 0) & (w1 <= 0.5)), w1
+    # the same per slice as the kernel on the raw arrays
+    i = dict(alpha=0, vbar=1, leg=3)
+    assert w1[0, 1, 3] == compare.circular_w1(
+        a["density"].isel(i).values, b["density"].isel(i).values, BIN
+    )
+    lines = compare.table(d).splitlines()
+    assert lines[2].split() == ["leg", "alpha", "vbar", "w1", "l1", "overlap", "band_shift"]
+    rows = lines[3:-1]  # 5 legs x 1 alpha x 2 vbar, leg in the cube's order
+    assert [r.split()[:3] for r in rows] == [
+        [leg, "1", v] for leg in ("L1", "L2", "R1", "R2", "R3") for v in ("0.5", "0.8")
+    ]
+    assert lines[-1].startswith("w1 over 10 of 10 slices: max ") and "(leg=" in lines[-1]
+    png = compare.plot_side_by_side(a, b, tmp_path / "net.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    png = compare.plot_side_by_side(a, b, tmp_path / "r3.png", alpha=1.0, leg="R3")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for kw, needle in [({"leg": "L3"}, "leg 'L3' is not common"),
+                       ({"start": "retraction"}, "network cubes have no start")]:  # fmt: skip
+        with pytest.raises(legjax.io.CubeError, match=needle):
+            compare.plot_side_by_side(a, b, tmp_path / "x.png", **kw)
+
+
+def test_pair_cube_against_network_cube_is_a_cube_error(network_cubes, cubes, tmp_path):
+    net = network_cubes[0]
+    pair = legjax.open_cube(cubes[0])
+    for x, y in ((pair, net), (net, pair)):
+        with pytest.raises(legjax.io.CubeError, match="cannot compare a pair cube with a network"):
+            compare.distances(x, y)
+    with pytest.raises(legjax.io.CubeError, match="pair cubes have no leg"):
+        compare.plot_side_by_side(pair, pair, tmp_path / "x.png", leg="L2")
+
+
+def test_cli_compare_network_cubes_and_bad_input(network_cubes, tmp_path, capsys):
+    a = legjax.write_cube(network_cubes[0], tmp_path / "a.nc")
+    b = legjax.write_cube(network_cubes[1], tmp_path / "b.nc")
+    png = tmp_path / "ab.png"
+    assert cli.main(["compare", str(a), str(b), "-o", str(png)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[2].split()[0] == "leg" and len(out) == 3 + 10 + 2
+    assert out[-1] == f"wrote {png}" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    pair = legjax.write_cube(synthetic([0.5], [[[[0.1]]]]), tmp_path / "pair.nc")
+    for args, needle in [
+        ([str(a), str(pair)], "cannot compare a pair cube with a network cube"),
+        ([str(a), str(b), "-o", str(png), "--start", "retraction"], "have no start"),
+    ]:
+        assert cli.main(["compare", *args]) == 2, args
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err

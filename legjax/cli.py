@@ -24,8 +24,13 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="legjax", description="Sweeps of Cruse-style leg coordination models.")
     sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
-    _config_verb(sub, "sweep", "run a config-driven sweep and write a density cube",
-                 "cube path (overrides output.path)")  # fmt: skip
+    sw = _config_verb(sub, "sweep", "run a config-driven sweep and write a density cube "
+                      "(rerunning an interrupted sweep resumes it)",
+                      "cube path (overrides output.path)")  # fmt: skip
+    sw.add_argument("--overwrite", action="store_true",
+                    help="recompute, even over OUT or OUT.parts/ of another config")  # fmt: skip
+    sw.add_argument("--keep-chunks", action="store_true",
+                    help="keep the sweep directory OUT.parts/ after writing the cube")  # fmt: skip
     pl = sub.add_parser("plot", help="draw a cube like the paper's Fig. 4B1")
     pl.add_argument("cube")
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
@@ -43,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _config_verb(sub, name: str, help: str, out_help: str) -> None:
+def _config_verb(sub, name: str, help: str, out_help: str) -> argparse.ArgumentParser:
     """A verb that reads a config: CONFIG, -o, --set KEY=VALUE, -q."""
     v = sub.add_parser(name, help=help)
     v.add_argument("config", help="TOML config (see docs/config.md)")
@@ -51,6 +56,7 @@ def _config_verb(sub, name: str, help: str, out_help: str) -> None:
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, value read as TOML (repeatable)")  # fmt: skip
     v.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    return v
 
 
 def _numbers(kind):
@@ -145,17 +151,37 @@ def _sweep(args) -> int:
     from legjax import reduce
 
     cfg, out = _load(args)
+    from legjax.store import SweepStore, parts_dir
+
+    if out.exists() and not args.overwrite and not parts_dir(out).exists():
+        theirs = _cube_hash(out)
+        if theirs == cfg.hash():
+            print(f"{out} is up to date (it holds this config's cube, hash {theirs[:12]}); "
+                  "--overwrite recomputes it")  # fmt: skip
+            return 0
+        raise legjax.ConfigError(
+            f"{out} holds a cube of another config (hash {str(theirs)[:12]}, this config "
+            f"{cfg.hash()[:12]}); use --overwrite to replace it, or another -o"
+        )
+    store = SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)
+    if store.done_before:
+        note = (f" (chunk size {store.chunk_size} from the sweep directory, not "
+                f"{store.resumed_from})" if store.resumed_from else "")  # fmt: skip
+        print(f"resuming {store.dir}: {len(store.done_before)} of {store.n_chunks} chunks "
+              f"already done{note}", file=sys.stderr)  # fmt: skip
     runs = cfg.n_runs
     legs = 2 if cfg.network is None else len(cfg.network.legs)
     steps = cfg.n_transient + cfg.n_window
     bar, progress = _bar(args, runs, "run", "sweep")
     t0 = time.perf_counter()
     try:
-        ds = legjax.run_sweep(cfg, progress=progress)
+        ds = legjax.run_sweep(cfg, progress=progress, store=store)
     finally:
         if bar is not None:
             bar.close()
     legjax.write_cube(ds, out)
+    if not args.keep_chunks:
+        store.remove()
     wall = time.perf_counter() - t0
     counts = {n: int((ds["status"].values == k).sum()) for k, n in enumerate(reduce.STATUS)}
     shown = ", ".join(f"{n} {c}" for n, c in counts.items() if c)
@@ -171,6 +197,17 @@ def _sweep(args) -> int:
                      zip(many["vbar"].values, many.values.max(axis=0), strict=True)]  # fmt: skip
             print("multistable slices (distinct phase clusters): " + ", ".join(parts))
     return 0
+
+
+def _cube_hash(path: Path) -> str | None:
+    """The ``config_hash`` attribute of the file at ``path``, None if it is no legjax cube."""
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            return ds.attrs.get("config_hash")
+    except (OSError, ValueError):
+        return None
 
 
 def _plot(args) -> int:
@@ -272,7 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
-        print("legjax: interrupted; no output was written", file=sys.stderr)
+        kept = " (finished chunks are kept in OUT.parts/: rerun the same command to resume)"
+        print(f"legjax: interrupted; no cube was written{kept if args.verb == 'sweep' else ''}",
+              file=sys.stderr)  # fmt: skip
         return 130
     return EXIT_BAD_INPUT
 

@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import hashlib
 import math
+import re
 import tomllib
 import warnings
 from pathlib import Path
@@ -45,7 +46,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "reduce": {"bin_width": 0.0075},
     "output": {"path": "results/cube.nc"},
-    "run": {"chunk_size": 4096},
+    "run": {"chunk_size": "auto", "max_memory": "1GiB", "executor": "local"},
 }
 # Optional keys: accepted and validated, but only written into the resolved config (and so the
 # hash) where they matter or where the user set them, so adding one leaves existing hashes as
@@ -55,7 +56,11 @@ OPTIONAL: dict[str, dict[str, Any]] = {
     "network": {"legs": None, "couplings": None, "reference": _network.DEFAULT_REFERENCE},
     "sweep": {"group": "all"},
     "reduce": {"cluster_tol": 0.02, "cluster_min_size": 2},
+    "run": {"address": "", "workers": 2},
 }
+EXECUTORS = ("local", "dask")
+_UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "kib": 2**10, "mib": 2**20,
+          "gib": 2**30}  # fmt: skip
 _GRID_KEYS = {"start", "stop", "num"}
 _IC_KEYS = {"num", "start"}
 
@@ -108,6 +113,10 @@ class Config:
     network: _network.Network | None = dataclasses.field(default=None, compare=False)
     cluster_tol: float = 0.02
     cluster_min_size: int = 2
+    max_memory: int = 2**30
+    executor: str = "local"
+    address: str = ""
+    workers: int = 2
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -131,9 +140,12 @@ class Config:
         return tomli_w.dumps(self.data)
 
     def hash(self) -> str:
-        """sha256 of the resolved TOML, minus the output path (it names, not defines, a run)."""
+        """sha256 of the resolved TOML minus the output path and the ``[run]`` section: the
+        path names a run and ``[run]`` (chunking, memory, executor) says how it is computed,
+        neither changes a result, so neither may make a resumed sweep look like another."""
         data = copy.deepcopy(self.data)
         data.get("output", {}).pop("path", None)
+        data.pop("run", None)
         return hashlib.sha256(tomli_w.dumps(data).encode()).hexdigest()
 
 
@@ -296,9 +308,23 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     path = out["path"]
     if not isinstance(path, str) or not path:
         raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
+    max_memory = _bytes("run.max_memory", run["max_memory"])
     chunk = run["chunk_size"]
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-        raise ConfigError(f"run.chunk_size must be an integer >= 1 (runs per chunk), got {chunk!r}")
+    if chunk == "auto":
+        legs = 2 if network is None else len(network.legs)
+        channels = 3 if network is None else 5
+        chunk = max(1, max_memory // bytes_per_run(legs, channels))
+    elif isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ConfigError(
+            f'run.chunk_size must be "auto" or an integer >= 1 (runs per chunk), got {chunk!r}'
+        )
+    executor = _choice("run.executor", run["executor"], EXECUTORS)
+    address = run.get("address", "")
+    if not isinstance(address, str):
+        raise ConfigError(f'run.address must be a string ("" = a LocalCluster), got {address!r}')
+    workers = run.get("workers", 2)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"run.workers must be an integer >= 1, got {workers!r}")
 
     return Config(
         iaep=iaep, ipep=ipep, vp=vp, c=c, preset=preset, mechanism=int(mechanism),
@@ -306,7 +332,8 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
         method=method, dt=dt, transient=transient, window=window, dtype=dtype,
         bin_width=bin_width, path=path, chunk_size=chunk, n_transient=n_transient,
         n_window=n_window, max_events=max_events, data=full, network=network,
-        cluster_tol=cluster_tol, cluster_min_size=cluster_min,
+        cluster_tol=cluster_tol, cluster_min_size=cluster_min, max_memory=max_memory,
+        executor=executor, address=address, workers=workers,
     )  # fmt: skip
 
 
@@ -437,6 +464,34 @@ def _grid(key: str, value: Any) -> np.ndarray:
     if len(np.unique(arr)) != len(arr):
         raise ConfigError(f"{key} has duplicate values: {value}")
     return arr
+
+
+def bytes_per_run(legs: int, channels: int) -> int:
+    """Estimated working memory of one run inside a chunk, in bytes (``run.max_memory`` /
+    this = the "auto" chunk size). Counted in 8-byte words: the inputs (coupling tensor
+    ``channels x legs^2``, state and step sizes), the scan carry (position, history word,
+    timer and the phase accumulator, ~12 words per leg) and the results (~10 per leg), times 4
+    for the padded host copy, the device copy, the output buffers and the host results. Memory
+    does not depend on the number of steps (nothing per step is stored)."""
+    words = channels * legs * legs + 3 * legs + 2 + 12 * legs + 8 + 10 * legs
+    return 4 * 8 * words
+
+
+def _bytes(key: str, value: Any) -> int:
+    """A size: an integer number of bytes or a string such as "512MiB", "2 GB"."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        n = value
+    elif isinstance(value, str):
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([kKmMgG]?i?[bB]?)\s*", value)
+        unit = m.group(2).lower() if m else None
+        if m is None or unit not in _UNITS:
+            raise ConfigError(f'{key} = {value!r}: expected bytes or a size such as "512MiB"')
+        n = int(float(m.group(1)) * _UNITS[unit])
+    else:
+        raise ConfigError(f'{key} must be bytes or a size such as "512MiB", got {value!r}')
+    if n < 2**20:
+        raise ConfigError(f"{key} = {value!r} is below 1 MiB")
+    return n
 
 
 def _steps(key: str, duration: float, dt: float) -> int:

@@ -359,16 +359,17 @@ def pair_grid(cfg) -> tuple[tuple, tuple[int, ...], int]:
 
 
 def run_chunks(
-    args: tuple, n_cycles: int, *, chunk_size: int, progress: Callable | None = None
+    args: tuple, n_cycles: int, *, chunk_size: int, progress: Callable | None = None, **kw
 ) -> dict[str, np.ndarray]:
     """Run every row of ``args`` (from ``pair_grid``) in chunks of at most ``chunk_size``
-    runs, sharded over the local devices. ``progress(done_runs, total_runs)`` is called after
-    each chunk. Returns the ``ExactResult`` fields as numpy arrays with a leading run axis."""
-    fn = compiled_batch(n_cycles)
-    return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress)
+    runs, sharded over the local devices (``simulate.map_chunks``; ``kw``: its ``store`` and
+    ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
+    ``ExactResult`` fields as numpy arrays with a leading run axis."""
+    fn = simulate.Kernel("legjax.exact", "compiled_batch", (n_cycles,))
+    return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress, **kw)
 
 
-def run_sweep_results(cfg, progress: Callable | None = None):
+def run_sweep_results(cfg, progress: Callable | None = None, **kw):
     """Every run of the pair sweep ``cfg``: ``(results, grid_shape)`` for ``io.make_cube``."""
     args, shape, n_cycles = pair_grid(cfg)
-    return run_chunks(args, n_cycles, chunk_size=cfg.chunk_size, progress=progress), shape
+    return run_chunks(args, n_cycles, chunk_size=cfg.chunk_size, progress=progress, **kw), shape

@@ -19,6 +19,8 @@ after the end of the transient, so nothing from the transient is needed.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import importlib
 import math
 from typing import NamedTuple
 
@@ -394,28 +396,79 @@ def _take(tree, lo: int, hi: int, size: int):
     return jax.tree_util.tree_map(cut, tree)
 
 
-def map_chunks(fn, args: tuple, *, chunk_size: int, progress=None) -> dict[str, np.ndarray]:
+@dataclasses.dataclass(frozen=True)
+class Kernel:
+    """A picklable handle on a compiled batch function, ``module.factory(*args)``, built once
+    per process (so chunks can be shipped to other processes, ``legjax.cluster``)."""
+
+    module: str
+    factory: str
+    args: tuple
+
+    def __call__(self, *a):
+        return _kernel_fn(self)(*a)
+
+
+@functools.cache
+def _kernel_fn(k: Kernel):
+    return getattr(importlib.import_module(k.module), k.factory)(*k.args)
+
+
+def run_chunk(fn, args: tuple, lo: int, hi: int, size: int) -> dict[str, np.ndarray]:
+    """``fn`` on rows ``lo:hi`` of ``args`` padded to ``size`` rows; the result NamedTuple's
+    fields as numpy arrays of ``hi - lo`` rows."""
+    out = jax.device_get(fn(*_take(args, lo, hi, size)))
+    return {f: np.asarray(getattr(out, f))[: hi - lo] for f in out._fields}
+
+
+def map_chunks(
+    fn, args: tuple, *, chunk_size: int, progress=None, store=None, executor=None
+) -> dict[str, np.ndarray]:
     """``fn(*args)`` over row chunks of at most ``chunk_size`` runs, results concatenated.
 
     args: pytrees whose array leaves share a leading run axis. fn: a batched function of
-    them (typically from ``sharded_jit``) returning a NamedTuple of arrays with that run axis.
-    The chunk is rounded up to a multiple of the local device count (so it shards evenly) and
-    the last chunk is padded to the same size (so ``fn`` compiles once).
-    ``progress(done_runs, total_runs)`` is called after each chunk. Returns the NamedTuple's
-    fields as numpy arrays with a leading run axis.
+    them (a ``Kernel``, or any callable when run locally) returning a NamedTuple of arrays
+    with that run axis. Chunk ``k`` is rows ``[k * chunk_size, (k + 1) * chunk_size)``, padded
+    to a multiple of the local device count (so it shards evenly; every chunk has one shape
+    and ``fn`` compiles once). ``progress(done_runs, total_runs)`` is called after each chunk.
+
+    store: a ``legjax.store.SweepStore``: its chunk size wins, its finished chunks are skipped
+    and every new one is saved as soon as it is done. executor: None (this process) or an
+    object with ``map(fn, args, bounds, todo, size, finish)`` (``legjax.cluster``).
+    Returns the NamedTuple's fields as numpy arrays with a leading run axis.
     """
     runs = jax.tree_util.tree_leaves(args)[0].shape[0]
+    if store is not None:
+        chunk_size = store.chunk_size
+    bounds = [(lo, min(lo + chunk_size, runs)) for lo in range(0, runs, chunk_size)]
     ndev = len(jax.local_devices())
-    size = min(chunk_size, runs)
-    size = -(-size // ndev) * ndev
-    parts = []
-    for lo in range(0, runs, size):
-        hi = min(lo + size, runs)
-        out = jax.device_get(fn(*_take(args, lo, hi, size)))
-        parts.append(jax.tree_util.tree_map(lambda a, n=hi - lo: np.asarray(a)[:n], out))
+    size = -(-min(chunk_size, runs) // ndev) * ndev
+    done = store.done() if store is not None else set()
+    todo = [k for k in range(len(bounds)) if k not in done]
+    finished = sum(bounds[k][1] - bounds[k][0] for k in done)
+    parts: dict[int, dict] = {}
+    if progress is not None and finished:
+        progress(finished, runs)
+
+    def finish(k: int, out: dict[str, np.ndarray]) -> None:
+        nonlocal finished
+        if store is not None:
+            store.write(k, out)
+        else:
+            parts[k] = out
+        finished += bounds[k][1] - bounds[k][0]
         if progress is not None:
-            progress(hi, runs)
-    return {f: np.concatenate([getattr(p, f) for p in parts]) for f in parts[0]._fields}
+            progress(finished, runs)
+
+    if executor is None:
+        for k in todo:
+            finish(k, run_chunk(fn, args, *bounds[k], size))
+    else:
+        executor.map(fn, args, bounds, todo, size, finish)
+    if store is not None:
+        return store.assemble()
+    ordered = [parts[k] for k in range(len(bounds))]
+    return {f: np.concatenate([p[f] for p in ordered]) for f in ordered[0]}
 
 
 def run_chunks(
@@ -427,15 +480,17 @@ def run_chunks(
     chunk_size: int,
     ref: int = 0,
     progress=None,
+    **kw,
 ) -> dict[str, np.ndarray]:
-    """Run every row of ``state`` / ``params`` in chunks of at most ``chunk_size`` runs.
+    """Run every row of ``state`` / ``params`` in chunks of at most ``chunk_size`` runs
+    (``map_chunks``; ``kw``: its ``store`` and ``executor``).
 
     The chunk is rounded up to a multiple of the local device count and sharded over the
     devices. ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
     ``RunResult`` fields as numpy arrays with a leading run axis.
     """
-    fn = compiled_batch(n_transient, n_window, ref)
-    return map_chunks(fn, (state, params), chunk_size=chunk_size, progress=progress)
+    fn = Kernel("legjax.simulate", "compiled_batch", (n_transient, n_window, ref))
+    return map_chunks(fn, (state, params), chunk_size=chunk_size, progress=progress, **kw)
 
 
 def onset_steps(state: LegState, params: StepParams, n_steps: int, max_onsets: int) -> np.ndarray:

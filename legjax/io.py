@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import platform
 import tempfile
 from pathlib import Path
 
@@ -126,6 +127,7 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
     }
     attrs = {"network": cfg.preset}
     if net is None:
+        attrs["seed"] = -1  # no random draws: equally spaced x0 (networks: sweep.ic.seed)
         coords["start"] = ("start", np.array(cfg.starts, dtype=object))
         coords["ic"] = ("ic", np.arange(len(cfg.x0)))
         coords["x0"] = ("ic", cfg.x0, {"long_name": "initial position of L2"})
@@ -211,6 +213,11 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
             "time_units": "config units (v_p = 1 by default, so v_r = -vbar)",
             "legjax_version": legjax.__version__,
             "jax_version": jax.__version__,
+            "jaxlib_version": getattr(jax.lib, "__version__", jax.__version__),
+            "numpy_version": np.__version__,
+            "xarray_version": xr.__version__,
+            "python_version": platform.python_version(),
+            "platform": platform.platform(terse=True),
             "backend": jax.default_backend(),
             "device_kind": dev[0].device_kind,
             "device_count": len(dev),

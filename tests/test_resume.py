@@ -147,3 +147,17 @@ def test_auto_chunk_size_follows_max_memory():
     assert large.chunk_size == 2**30 // per_run
     net = config.from_dict({"network": {"preset": "hexapod"}, "run": {"max_memory": "8MiB"}})
     assert net.chunk_size == 8 * 2**20 // config.bytes_per_run(6, 5) < small.chunk_size
+
+
+def test_same_config_same_cube_and_provenance():
+    """Determinism: the same config gives the same cube on the same backend, whatever the
+    chunking, and the cube records what produced it."""
+    cfg = config.from_dict(__import__("tomllib").loads(SMALL))
+    a = sweep.run_sweep(cfg)
+    b = sweep.run_sweep(config.from_dict({**cfg.data, "run": {"chunk_size": 400}}))
+    _same_data(a, b)
+    for key in ("config", "config_hash", "seed", "legjax_version", "jax_version",
+                "numpy_version", "xarray_version", "python_version", "backend", "device_kind",
+                "device_count", "executor", "created"):  # fmt: skip
+        assert key in a.attrs, key
+    assert a.attrs["seed"] == -1 and a.attrs["executor"] == "local"

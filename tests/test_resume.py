@@ -32,7 +32,7 @@ def _same_data(a, b):
     assert set(a.data_vars) == set(b.data_vars)
     for name in a.data_vars:
         np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
-    for name in ("config", "config_hash", "method", "dtype"):
+    for name in ("config_hash", "method", "dtype"):  # config text differs in [run] only
         assert a.attrs[name] == b.attrs[name], name
 
 

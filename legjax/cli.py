@@ -36,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
     _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
                  "cube path (default: output.path with -theory.nc)")  # fmt: skip
+    _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return maps "
+                 "(Figs. 4A, 5A, 6A)", "chart path (default: output.path)")  # fmt: skip
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
     c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
@@ -143,6 +145,26 @@ def _theory(args) -> int:
     legjax.write_cube(ds, out)
     print(f"wrote {out}: {ds.sizes['vbar'] * ds.sizes['alpha'] * ds.sizes['start']} slices "
           f"in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+    return 0
+
+
+def _chart(args) -> int:
+    from legjax import chart
+    from legjax.io import write_cube
+
+    cfg = chart.load_chart_config(args.config, args.overrides)
+    out = Path(args.output or cfg.path)
+    bar, progress = _bar(args, len(cfg.vbar), "row", "chart")
+    t0 = time.perf_counter()
+    try:
+        ds = chart.run_chart(cfg, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    write_cube(ds, out)
+    n = ds.sizes["vbar"] * ds.sizes["alpha"]
+    print(f"wrote {out}: {n} points, {ds.sizes['region']} regions (signatures) in "
+          f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
     return 0
 
 
@@ -304,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         from legjax.io import CubeError
 
         verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare,
-                 "theory": _theory, "figure": _figure}  # fmt: skip
+                 "theory": _theory, "figure": _figure, "chart": _chart}  # fmt: skip
         return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)

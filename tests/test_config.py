@@ -84,5 +84,10 @@ def test_shipped_configs_load():
     names = {p.stem for p in root.glob("*.toml")}
     assert {"quickstart", "fig4b", "fig4c", "fig5", "fig6"} <= names
     for p in root.glob("*.toml"):
-        config.load(p)
+        if p.stem.startswith("chart_"):  # parameter charts have their own loader
+            from legjax import chart
+
+            assert chart.load_chart_config(p).mechanism == int(p.stem[-1])
+        else:
+            config.load(p)
     assert config.load(root / "fig6.toml").n_window == 20000

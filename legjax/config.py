@@ -59,6 +59,10 @@ OPTIONAL: dict[str, dict[str, Any]] = {
     "run": {"address": "", "workers": 2},
 }
 EXECUTORS = ("local", "dask")
+# "auto" chunks stop here: bigger ones gain nothing and lose locality (the exact engine took
+# 49-84 s for the dense M1 sweep in 466,033-run chunks against 19-27 s in 1,024-16,384,
+# docs/performance.md), and progress and resume work per chunk.
+AUTO_CHUNK_MAX = 16384
 _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "kib": 2**10, "mib": 2**20,
           "gib": 2**30}  # fmt: skip
 _GRID_KEYS = {"start", "stop", "num"}
@@ -313,7 +317,7 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     if chunk == "auto":
         legs = 2 if network is None else len(network.legs)
         channels = 3 if network is None else 5
-        chunk = max(1, max_memory // bytes_per_run(legs, channels))
+        chunk = max(1, min(AUTO_CHUNK_MAX, max_memory // bytes_per_run(legs, channels)))
     elif isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ConfigError(
             f'run.chunk_size must be "auto" or an integer >= 1 (runs per chunk), got {chunk!r}'

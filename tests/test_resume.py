@@ -144,7 +144,7 @@ def test_auto_chunk_size_follows_max_memory():
     large = config.from_dict({"run": {"max_memory": "1GiB"}})
     per_run = config.bytes_per_run(2, 3)
     assert small.chunk_size == 8 * 2**20 // per_run
-    assert large.chunk_size == 2**30 // per_run
+    assert large.chunk_size == config.AUTO_CHUNK_MAX < 2**30 // per_run  # capped
     net = config.from_dict({"network": {"preset": "hexapod"}, "run": {"max_memory": "8MiB"}})
     assert net.chunk_size == 8 * 2**20 // config.bytes_per_run(6, 5) < small.chunk_size
 

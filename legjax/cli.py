@@ -31,13 +31,17 @@ def _parser() -> argparse.ArgumentParser:
                     help="recompute, even over OUT or OUT.parts/ of another config")  # fmt: skip
     sw.add_argument("--keep-chunks", action="store_true",
                     help="keep the sweep directory OUT.parts/ after writing the cube")  # fmt: skip
-    pl = sub.add_parser("plot", help="draw a cube like the paper's Fig. 4B1")
+    pl = sub.add_parser("plot", help="draw a cube (Figs. 2, 4B1) or a chart (Figs. 4A-6A)")
     pl.add_argument("cube")
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
     _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
                  "cube path (default: output.path with -theory.nc)")  # fmt: skip
     _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return maps "
                  "(Figs. 4A, 5A, 6A)", "chart path (default: output.path)")  # fmt: skip
+    r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs")
+    r.add_argument("--quick", action="store_true", help="reduced grids (minutes; run in CI)")
+    r.add_argument("-o", "--output", default="results/reproduce", help="folder for the PNGs")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
     c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
@@ -168,6 +172,28 @@ def _chart(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    from legjax import reproduce
+
+    bar, _ = _bar(args, len(reproduce.panels(args.quick)), "figure", "reproduce")
+    t0 = time.perf_counter()
+
+    def progress(done, total, name):
+        if bar is not None:
+            bar.set_postfix_str(name)
+            bar.update(done - bar.n)
+
+    try:
+        written = reproduce.reproduce(args.output, quick=args.quick, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    n = sum(len(v) for v in written.values())
+    print(f"wrote {n} panels to {args.output} in {time.perf_counter() - t0:.0f} s "
+          f"({'quick' if args.quick else 'full'} grids; timings.txt per figure)")  # fmt: skip
+    return 0
+
+
 def _sweep(args) -> int:
     import legjax
     from legjax import reduce
@@ -238,8 +264,14 @@ def _plot(args) -> int:
     from legjax.plot import plot_cube
 
     ds = legjax.open_cube(args.cube)
+    if ds.attrs.get("kind") == "chart":
+        from legjax.chart_plot import plot_chart
+
+        out = plot_chart(ds, args.output or Path(args.cube).with_suffix(".png"))
+        print(f"wrote {out}")
+        return 0
     if "density" not in ds:
-        raise CubeError(f"{args.cube} holds no density variable: not a legjax cube")
+        raise CubeError(f"{args.cube} holds no density variable: not a legjax cube or chart")
     out = plot_cube(ds, args.output or Path(args.cube).with_suffix(".png"))
     print(f"wrote {out}")
     return 0
@@ -326,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
         from legjax.io import CubeError
 
         verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare,
-                 "theory": _theory, "figure": _figure, "chart": _chart}  # fmt: skip
+                 "theory": _theory, "figure": _figure, "chart": _chart,
+                 "reproduce": _reproduce}  # fmt: skip
         return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)

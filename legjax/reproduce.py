@@ -1,0 +1,156 @@
+"""Reproduce the paper's figures end to end: every panel from a config in ``configs/``.
+
+``reproduce(out_dir, quick=False)`` regenerates Fig. 2 (L1, L2, R1, R2, R3), Fig. 3 A-E,
+Figs. 4-6 A (charts), B1/C1 (Euler simulations, the paper's protocol) and B2/C2 (exact
+theory), and Fig. 6A's two-cycle and "apparently chaotic" samples, as PNG files named after
+the panels (``fig4_B1.png``, ...). ``quick`` runs every panel on reduced grids (CI); the full
+run uses the shipped configs as they are (``docs/reproduction.md`` gives its wall time).
+``legjax reproduce [--quick] [-o DIR]`` and ``experiments/reproduce_paper.py`` call it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+# (figure, panel letter of the simulated / theoretical density, config, start) per Fig. 4-6
+DENSITIES = {
+    4: [("B", "fig4b", "retraction"), ("C", "fig4c", "retraction")],
+    5: [("B", "fig5", "protraction"), ("C", "fig5", "retraction")],
+    6: [("B", "fig6", "protraction"), ("C", "fig6", "retraction")],
+}
+QUICK_SWEEP = ["sweep.vbar.num=8", "sweep.ic.num=24"]
+QUICK_CHART = ["chart.vbar.num=24", "chart.alpha.num=24", "chart.nx=201", "chart.n_max=20",
+               "chart.workers=1"]  # fmt: skip
+TWO_CYCLE = (0.3, 1.2)  # region III point whose Sigma* is a two-cycle (legjax.m3dyn)
+CHAOS = (0.1, 0.5)  # the paper gives no parameters; its alpha3 and lowest speed (docs/m3.md)
+
+
+def _config(name: str, quick: bool, extra=()):
+    from legjax import config
+
+    return config.load(CONFIGS / f"{name}.toml", [*(QUICK_SWEEP if quick else ()), *extra])
+
+
+def _panel(ds, out: Path, title: str, *, start=None, leg=None, curve=None) -> Path:
+    from legjax import plot
+
+    plt = plot._pyplot()
+    fig, ax = plt.subplots(figsize=(4.2, 3.4), constrained_layout=True)
+    plot.density_panel(ax, ds, start, float(ds["alpha"].values[0]), leg=leg)
+    if curve is not None:
+        v = ds["vbar"].values.astype(float)
+        ax.plot(v, curve, color="tab:red", lw=0.5, ls=(0, (4, 3)))
+    ax.set_title(title, fontsize=9)
+    return plot._save(fig, out)
+
+
+def _fig2(out: Path, quick: bool) -> list[Path]:
+    from legjax import plot, sweep
+
+    cfg = _config("fig2", quick)
+    ds = sweep.run_sweep(cfg)
+    paths = []
+    for leg in ("L1", "L2", "R1", "R2", "R3"):
+        curve = plot.discussion_curves(leg, "L3", ds["vbar"].values)
+        title = f"Fig. 2 {leg}: p(phi) of {leg} against L3 (hexapod, Euler dt 0.01)"
+        paths.append(_panel(ds, out / f"fig2_{leg}.png", title, leg=leg, curve=curve))
+    return paths
+
+
+def _fig3(out: Path, quick: bool) -> list[Path]:
+    from legjax import figures
+
+    return [Path(figures.fig3(1, 0.9, -0.5, "retraction", out=out / "fig3_A-E.png"))]
+
+
+def _chart(out: Path, quick: bool, mechanism: int) -> Path:
+    from legjax import chart, chart_plot
+
+    cfg = chart.load_chart_config(CONFIGS / f"chart_m{mechanism}.toml",
+                                  QUICK_CHART if quick else ())  # fmt: skip
+    return Path(chart_plot.plot_chart(chart.run_chart(cfg), out / f"fig{mechanism + 3}_A.png"))
+
+
+def _densities(out: Path, quick: bool, fig: int) -> list[Path]:
+    from legjax import sweep
+    from legjax.theory_cube import run_theory
+
+    paths, cache = [], {}
+    for letter, name, start in DENSITIES[fig]:
+        if name not in cache:
+            cfg = _config(name, quick)
+            cache[name] = (sweep.run_sweep(cfg), run_theory(cfg))
+        sim, th = cache[name]
+        a = float(sim["alpha"].values[0])
+        sub = start[0]
+        for ds, k, what in ((sim, 1, "simulated (Euler dt 0.01)"), (th, 2, "theory (exact)")):
+            title = f"Fig. {fig}{letter}{k}: p(phi*_{sub}), M{fig - 3} alpha = {a:g}, {what}"
+            paths.append(_panel(ds, out / f"fig{fig}_{letter}{k}.png", title, start=start))
+    return paths
+
+
+def _m3_samples(out: Path, quick: bool) -> list[Path]:
+    from legjax import figures, m3dyn, plot, theory
+
+    plt = plot._pyplot()
+    v, a = TWO_CYCLE
+    fig, axes = plt.subplots(1, 2, figsize=(6.4, 3.2), constrained_layout=True)
+    for ax, start in zip(axes, ("protraction", "retraction"), strict=True):
+        xy, prot, _ = figures.map_segments(theory.asymptotic(3, v, a, start))
+        for seg, p in zip(xy, prot, strict=True):
+            ax.plot(seg[:, 0], seg[:, 1], color="0.6" if p else "k", lw=1.2)
+        ax.plot([-1, 1], [-1, 1], color="0.8", lw=0.5)
+        ax.set_title(f"Sigma_{start[0]}* (period {m3dyn.periodic_orbit(v, a, start=start)})",
+                     fontsize=9)  # fmt: skip
+        ax.set_xlim(-1, 1)
+        ax.set_ylim(-1, 1)
+    fig.suptitle(f"Fig. 6A two-cycle sample: M3, vbar = {v:g}, alpha3 = {a:g}", fontsize=10)
+    two = plot._save(fig, out / "fig6_two_cycle.png")
+    chaos = out / "fig6_chaos.png"
+    m3dyn.plot_example_iterates(*CHAOS, chaos)
+    return [two, chaos]
+
+
+def panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
+    """(figure name, builder) in paper order; each builder writes its PNGs into a folder."""
+    return [
+        ("Fig. 2", lambda o: _fig2(o, quick)),
+        ("Fig. 3", lambda o: _fig3(o, quick)),
+        ("Fig. 4A", lambda o: [_chart(o, quick, 1)]),
+        ("Fig. 4B-C", lambda o: _densities(o, quick, 4)),
+        ("Fig. 5A", lambda o: [_chart(o, quick, 2)]),
+        ("Fig. 5B-C", lambda o: _densities(o, quick, 5)),
+        ("Fig. 6A", lambda o: [_chart(o, quick, 3)]),
+        ("Fig. 6B-C", lambda o: _densities(o, quick, 6)),
+        ("Fig. 6A samples", lambda o: _m3_samples(o, quick)),
+    ]
+
+
+def reproduce(out_dir, *, quick: bool = False, progress=None) -> dict[str, list[Path]]:
+    """Write every panel into ``out_dir``; ``progress(done, total, name)`` after each figure.
+    Returns {figure: [paths]} and writes ``timings.txt`` (seconds per figure)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    done, lines = {}, []
+    todo = panels(quick)
+    for k, (name, build) in enumerate(todo, 1):
+        t0 = time.perf_counter()
+        done[name] = build(out)
+        lines.append(f"{name}\t{time.perf_counter() - t0:.1f} s\t"
+                     + " ".join(p.name for p in done[name]))  # fmt: skip
+        if progress is not None:
+            progress(k, len(todo), name)
+    (out / "timings.txt").write_text("\n".join(lines) + "\n")
+    return done
+
+
+def expected_files(quick: bool = True) -> list[str]:
+    """Every PNG name ``reproduce`` writes (for checks)."""
+    names = [f"fig2_{leg}.png" for leg in ("L1", "L2", "R1", "R2", "R3")] + ["fig3_A-E.png"]
+    for fig in (4, 5, 6):
+        names.append(f"fig{fig}_A.png")
+        names += [f"fig{fig}_{letter}{k}.png" for letter, _, _ in DENSITIES[fig] for k in (1, 2)]
+    return names + ["fig6_two_cycle.png", "fig6_chaos.png"]

@@ -139,7 +139,7 @@ def test_m2_thin_boundaries(v, n):
     """The pieces of Sigma_r* change across IAEP c/(n(v+1)), from 2m + 2 below to 2m + 1
     above, m being the number of iterations to Sigma* on both sides (exact rationals). The
     paper's '2n + 1 or 2n + 2' holds with its own n, which is m - 1: the offset of its
-    iteration boundaries (docs/theory.md, correction 5)."""
+    iteration boundaries (docs/theory.md, corrections 5 and 11)."""
     b, eps = paper.m2_thin_boundary(v, n, iaep=1, c=F(1, 10)), F(1, 10**7)
     m = _max_l(2, v, b - eps)
     assert m == _max_l(2, v, b + eps) == n + 1

@@ -345,3 +345,32 @@ def plot_chart(ds, out, *, points=None, derived: bool = True, n_iter: int = 8,
         finally:
             plt.close(fig)
     return out
+
+
+def plot_compression(charts, out) -> Path:
+    """Relative-phase landscapes (issue 5): the ``compression`` field of each chart (fraction
+    of start positions of both families whose phi* lies within the chart's ``band`` of
+    vbar/(vbar+1), the paper's "phase compression") as an image over (vbar, alpha), one panel
+    per chart, brighter = more compression."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(charts), figsize=(4.2 * len(charts), 3.6), squeeze=False,
+                             constrained_layout=True)  # fmt: skip
+    for ax, ds in zip(axes[0], charts, strict=True):
+        v, a = ds["vbar"].values, ds["alpha"].values
+        mesh = ax.pcolormesh(_edges(v), _edges(a), ds["compression"].values.T, cmap="gray",
+                             vmin=0, vmax=1, shading="flat")  # fmt: skip
+        mech = ds.attrs.get("mechanism", "?")
+        ax.set_title(f"M{mech}: fraction within {ds.attrs.get('band', 0.05):g} of "
+                     r"$\bar v/(\bar v+1)$", fontsize=9)  # fmt: skip
+        ax.set_xlabel(r"$\bar v$")
+        ax.set_ylabel(rf"$\alpha_{mech}$")
+    fig.colorbar(mesh, ax=axes[0, -1], label="phase compression")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

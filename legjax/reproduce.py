@@ -2,7 +2,8 @@
 
 ``reproduce(out_dir, quick=False)`` regenerates Fig. 2 (L1, L2, R1, R2, R3), Fig. 3 A-E,
 Figs. 4-6 A (charts), B1/C1 (Euler simulations, the paper's protocol) and B2/C2 (exact
-theory), and Fig. 6A's two-cycle and "apparently chaotic" samples, as PNG files named after
+theory), Fig. 6A's two-cycle and "apparently chaotic" samples and the phase-compression
+landscapes of the three charts (``chart_plot.plot_compression``), as PNG files named after
 the panels (``fig4_B1.png``, ...). ``quick`` runs every panel on reduced grids (CI); the full
 run uses the shipped configs as they are (``docs/reproduction.md`` gives its wall time).
 ``legjax reproduce [--quick] [-o DIR]`` and ``experiments/reproduce_paper.py`` call it.
@@ -24,6 +25,7 @@ DENSITIES = {
 QUICK_SWEEP = ["sweep.vbar.num=8", "sweep.ic.num=24"]
 QUICK_CHART = ["chart.vbar.num=24", "chart.alpha.num=24", "chart.nx=201", "chart.n_max=20",
                "chart.workers=1"]  # fmt: skip
+QUICK_CHART_M3 = ["chart.vbar.num=16", "chart.alpha.num=16", "chart.nx=201"]
 TWO_CYCLE = (0.3, 1.2)  # region III point whose Sigma* is a two-cycle (legjax.m3dyn)
 CHAOS = (0.1, 0.5)  # the paper gives no parameters; its alpha3 and lowest speed (docs/m3.md)
 
@@ -66,12 +68,22 @@ def _fig3(out: Path, quick: bool) -> list[Path]:
     return [Path(figures.fig3(1, 0.9, -0.5, "retraction", out=out / "fig3_A-E.png"))]
 
 
-def _chart(out: Path, quick: bool, mechanism: int) -> Path:
+def _chart(out: Path, quick: bool, mechanism: int, charts: dict) -> Path:
     from legjax import chart, chart_plot
 
+    # M3 converges geometrically (status "limit"): fewer points, not fewer cycles
+    quick_set = QUICK_CHART if mechanism < 3 else QUICK_CHART_M3
     cfg = chart.load_chart_config(CONFIGS / f"chart_m{mechanism}.toml",
-                                  QUICK_CHART if quick else ())  # fmt: skip
-    return Path(chart_plot.plot_chart(chart.run_chart(cfg), out / f"fig{mechanism + 3}_A.png"))
+                                  quick_set if quick else ())  # fmt: skip
+    charts[mechanism] = ds = chart.run_chart(cfg)
+    return Path(chart_plot.plot_chart(ds, out / f"fig{mechanism + 3}_A.png"))
+
+
+def _compression(out: Path, charts: dict) -> list[Path]:
+    from legjax import chart_plot
+
+    ordered = [charts[m] for m in sorted(charts)]
+    return [Path(chart_plot.plot_compression(ordered, out / "phase_compression.png"))]
 
 
 def _densities(out: Path, quick: bool, fig: int) -> list[Path]:
@@ -116,16 +128,18 @@ def _m3_samples(out: Path, quick: bool) -> list[Path]:
 
 def panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
     """(figure name, builder) in paper order; each builder writes its PNGs into a folder."""
+    charts: dict = {}  # the A panels' charts, reused by the phase-compression landscape
     return [
         ("Fig. 2", lambda o: _fig2(o, quick)),
         ("Fig. 3", lambda o: _fig3(o, quick)),
-        ("Fig. 4A", lambda o: [_chart(o, quick, 1)]),
+        ("Fig. 4A", lambda o: [_chart(o, quick, 1, charts)]),
         ("Fig. 4B-C", lambda o: _densities(o, quick, 4)),
-        ("Fig. 5A", lambda o: [_chart(o, quick, 2)]),
+        ("Fig. 5A", lambda o: [_chart(o, quick, 2, charts)]),
         ("Fig. 5B-C", lambda o: _densities(o, quick, 5)),
-        ("Fig. 6A", lambda o: [_chart(o, quick, 3)]),
+        ("Fig. 6A", lambda o: [_chart(o, quick, 3, charts)]),
         ("Fig. 6B-C", lambda o: _densities(o, quick, 6)),
         ("Fig. 6A samples", lambda o: _m3_samples(o, quick)),
+        ("Phase compression", lambda o: _compression(o, charts)),
     ]
 
 
@@ -153,4 +167,4 @@ def expected_files(quick: bool = True) -> list[str]:
     for fig in (4, 5, 6):
         names.append(f"fig{fig}_A.png")
         names += [f"fig{fig}_{letter}{k}.png" for letter, _, _ in DENSITIES[fig] for k in (1, 2)]
-    return names + ["fig6_two_cycle.png", "fig6_chaos.png"]
+    return names + ["fig6_two_cycle.png", "fig6_chaos.png", "phase_compression.png"]

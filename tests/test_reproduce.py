@@ -7,11 +7,11 @@ def test_reproduce_quick_writes_every_panel(tmp_path, capsys):
     out = tmp_path / "repro"
     assert cli.main(["reproduce", "--quick", "-o", str(out), "-q"]) == 0
     names = reproduce.expected_files()
-    assert len(names) == 23
+    assert len(names) == 24
     for name in names:
         png = out / name
         assert png.is_file(), name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 8000, name
     timings = (out / "timings.txt").read_text().splitlines()
     assert [line.split("\t")[0] for line in timings] == [n for n, _ in reproduce.panels(True)]
-    assert "wrote 23 panels" in capsys.readouterr().out
+    assert "wrote 24 panels" in capsys.readouterr().out

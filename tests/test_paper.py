@@ -47,8 +47,9 @@ def test_m1_phases_follow_eq10_per_initial_condition(dtype):
 
 
 def test_m1_protraction_starts_are_the_identity_map():
-    """Sigma_p is the identity for M1: a protraction start at x keeps phase (x + 1)/(2 vbar + 2)
-    (the leg never meets the shifted PEP); Euler moves it by at most a few steps per cycle."""
+    """Sigma_p is the identity for M1: a protraction start at x keeps its phase, the corrected
+    phi_p* = 1 - vbar (x + 1)/(2 vbar + 2) (docs/theory.md, misprint 2; printed (x + 1)/(2 vbar
+    + 2)), since the leg never meets the shifted PEP; Euler moves it by a few steps at most."""
     v = 0.6
     cfg = config.from_dict(
         {

@@ -319,10 +319,14 @@ def bench_mechanisms(grid: tuple[int, int], repeats: int, m1: dict[str, Timing])
     )
 
 
-def run_child(engine: str, grid: tuple[int, int], window: float) -> dict[str, float]:
+def run_child(
+    engine: str, grid: tuple[int, int], window: float, script: str | None = None
+) -> dict[str, float]:
+    """Run ``script`` (default: this file) in its ``--child`` mode in a fresh process and
+    return the JSON its last stdout line holds (the other benchmarks reuse this)."""
     cmd = [
         sys.executable,
-        str(Path(__file__).resolve()),
+        str(Path(script or __file__).resolve()),
         "--child",
         engine,
         "--child-grid",

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -36,6 +35,7 @@ import numpy as np
 from legjax import config, reference, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_euler  # noqa: E402
 from bench_euler import (  # noqa: E402  (the shared helpers of the Euler benchmark)
     Case,
     Timing,
@@ -239,21 +239,7 @@ def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bo
 
 
 def run_child(engine: str, grid: tuple[int, int], window: float) -> dict[str, float]:
-    cmd = [
-        sys.executable,
-        str(Path(__file__).resolve()),
-        "--child",
-        engine,
-        "--child-grid",
-        str(grid[0]),
-        str(grid[1]),
-        "--child-window",
-        repr(window),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"child {cmd} failed ({proc.returncode}):\n{proc.stderr}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return bench_euler.run_child(engine, grid, window, script=__file__)
 
 
 def bench_memory(grid: tuple[int, int]) -> str:

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from legjax import boundaries
+from legjax.plot import _edges
 
 # one point per main region of each chart (Figs. 4A-6A): M1 I, II and below -D vbar /
 # -D/(vbar+1); M2 III, II, I; M3 I, II, III
@@ -41,15 +42,6 @@ DEFAULT_POINTS = {
 _STATUS_ABBR = {1: "lim", 2: "per", 3: "none", 4: "chat"}
 _STATUS_COLORS = {1: "#cfe3f5", 2: "#f8c99b", 3: "#bdbdbd", 4: "#f4a6a6"}
 _HATCH = {2: ("xx", "periodic orbit"), 3: ("//", "none (not converged)"), 4: ("\\\\", "chatter")}
-
-
-def _edges(c: np.ndarray) -> np.ndarray:
-    c = np.asarray(c, float)
-    if len(c) == 1:
-        w = 0.05 * max(abs(c[0]), 1.0)
-        return np.array([c[0] - w, c[0] + w])
-    mid = 0.5 * (c[1:] + c[:-1])
-    return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
 
 
 def _geometric(a: np.ndarray) -> int:

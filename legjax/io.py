@@ -36,19 +36,12 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
         fields have a trailing axis (length 1 for a pair, one per phased leg for a network).
     """
     net = cfg.network
-    if net is None:
-        run_dims, leg_dims, slice_dims = (
-            ("start", "alpha", "vbar", "ic"),
-            None,
-            ("start", "alpha", "vbar"),
-        )
-        phased = None
+    if net is None:  # per-run and per-leg variables share (start, alpha, vbar, ic)
+        run_dims, slice_dims = ("start", "alpha", "vbar", "ic"), ("start", "alpha", "vbar")
+        pdims = run_dims
     else:
-        run_dims, leg_dims, slice_dims = (
-            ("alpha", "vbar", "ic"),
-            ("alpha", "vbar", "ic", "leg"),
-            ("alpha", "vbar", "leg"),
-        )
+        run_dims, slice_dims = ("alpha", "vbar", "ic"), ("alpha", "vbar", "leg")
+        pdims = (*run_dims, "leg")
         phased = net.phased
 
     def per_leg(name):
@@ -57,13 +50,8 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
             return (a[:, 0] if a.ndim == 2 else a).reshape(shape)
         return a.reshape(*shape, a.shape[-1])
 
-    def per_run(name):
-        a = results[name]
-        return (a.sum(axis=1) if a.ndim == 2 else a).reshape(shape)
-
-    pdims = run_dims if net is None else leg_dims
     phase, cycles = per_leg("phase"), per_leg("cycles")
-    chatter = per_run("chatter")
+    chatter = results["chatter"].reshape(shape)  # one count per run, any leg
     finite = np.isfinite(results["x"]).all(axis=1).reshape(shape)
     bcast = (lambda a: a) if net is None else (lambda a: a[..., None])
     status = reduce.status(cycles, bcast(chatter), bcast(finite))

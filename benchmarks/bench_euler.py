@@ -1,5 +1,5 @@
-"""By-hand benchmark of the Euler sweep engine (``legjax.simulate``) against the vectorised
-numpy baseline (``legjax.reference``). Not run in CI.
+"""By-hand benchmark of the Euler sweep engine (``legjax.engine.simulate``) against the vectorised
+numpy baseline (``legjax.engine.reference``). Not run in CI.
 
 Every ratio is taken against a baseline measured in the same process, on the same grid:
 
@@ -36,7 +36,8 @@ import numpy as np
 # legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
 # jax itself is only imported inside functions, after this line has run.
 import legjax
-from legjax import config, reference, simulate
+from legjax import config
+from legjax.engine import reference, simulate
 
 FULL_GRID = (50, 200)  # (vbar, ICs per start), the Fig. 4 caption
 QUICK_GRID = (10, 40)

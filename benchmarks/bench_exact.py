@@ -1,5 +1,6 @@
-"""By-hand benchmark of the exact event-driven engine (``legjax.exact``) against the Euler engine
-(``legjax.simulate``, dt = 0.01) in the same process, on the same grid. Not run in CI.
+"""By-hand benchmark of the exact event-driven engine
+(``legjax.engine.exact``) against the Euler engine
+(``legjax.engine.simulate``, dt = 0.01) in the same process, on the same grid. Not run in CI.
 
 1. The Fig. 4B protocol (``configs/fig4b.toml`` with both starts: 50 vbar x 200 ICs x 2 starts
    = 20,000 runs, transient 50, window 100, M1 alpha = -0.6), float64 and float32.
@@ -30,7 +31,8 @@ import numpy as np
 
 # legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
 import legjax
-from legjax import config, exact, simulate
+from legjax import config
+from legjax.engine import exact, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_euler import render  # noqa: E402  (one table renderer for both benchmarks)

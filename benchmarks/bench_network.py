@@ -1,5 +1,6 @@
 """By-hand benchmark of the Euler engine on the hexapod network (the Fig. 2 protocol) against
-the vectorised numpy baseline (``legjax.reference``), measured in the same process on the same
+the vectorised numpy baseline (``legjax.engine.reference``), measured in the same process on
+the same
 inputs. Not run in CI.
 
 1. The Fig. 2 protocol: the hexapod preset (6 legs, reference L3), 50 vbar x 100 seeded
@@ -32,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 # legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
-from legjax import config, reference, simulate
+from legjax import config
+from legjax.engine import reference, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_euler  # noqa: E402

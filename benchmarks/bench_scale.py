@@ -14,8 +14,8 @@ equally spaced in [IPEP, IAEP], retraction start only, the paper's protocol (50 
    4,096 runs per chunk (the exact engine's vmapped event loop runs as long as the slowest run
    of a chunk needs, so the chunk size matters). Against the issue's target of 10 s.
 2. Euler on a 1/64-size grid over the same ranges (64 vbar x 64 alpha x 16 ICs = 65,536 runs)
-   for M1, M2 and M3, JAX and the numpy baseline (``legjax.reference``) in this process on the
-   same grid. The whole dense grid (~1.3e11 leg-steps) is not run with Euler: its time is
+   for M1, M2 and M3, JAX and the numpy baseline (``legjax.engine.reference``) in this process
+   on the same grid. The whole dense grid (~1.3e11 leg-steps) is not run with Euler: its time is
    **extrapolated** per leg-step from the subsample, and the exact engine's ratio to numpy is
    taken against that extrapolated numpy time (numpy has no exact engine).
 3. Scaling, each point a fresh child process: wall and peak RSS against grid size (4 sizes,
@@ -44,7 +44,8 @@ from pathlib import Path
 import numpy as np
 
 # legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
-from legjax import config, exact, simulate
+from legjax import config
+from legjax.engine import exact, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_euler import (  # noqa: E402  (the shared helpers of the Euler benchmark)

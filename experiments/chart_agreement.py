@@ -45,7 +45,7 @@ def chart_config(tag: str, num: int | None, workers: int, nx: int | None = None,
     """The ChartConfig of ``PLAN[tag]`` (configs/chart_m{k}.toml with the grid overridden)."""
     import copy
 
-    from legjax import chart
+    from legjax.theory import chart
 
     p = PLAN[tag]
     num = num or p["num"]
@@ -63,7 +63,7 @@ def chart_config(tag: str, num: int | None, workers: int, nx: int | None = None,
 
 
 def _exact_cell(args):
-    from legjax import boundaries, chart
+    from legjax.theory import boundaries, chart
 
     mech, v, a, kw = args
     r = chart.classify(mech, Fraction(v), Fraction(a), **kw)
@@ -73,7 +73,7 @@ def _exact_cell(args):
 
 def exact_check(ds, n: int, workers: int, seed: int = 0) -> str:
     """Classify ``n`` random cells of ``ds`` exactly; count where the float chart differs."""
-    from legjax import boundaries
+    from legjax.theory import boundaries
 
     mech = int(ds.attrs["mechanism"])
     rng = np.random.default_rng(seed)
@@ -156,9 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fresh", action="store_true", help="recompute even if the .nc exists")
     args = ap.parse_args(argv)
 
-    from legjax import boundaries, chart
-    from legjax.chart_plot import plot_chart
-    from legjax.io import open_cube, write_cube
+    from legjax.cube.io import open_cube, write_cube
+    from legjax.plot.chart import plot_chart
+    from legjax.theory import boundaries, chart
 
     # chart.classify's phase compression warns on NaN phases (in the spawned workers too)
     os.environ.setdefault("PYTHONWARNINGS", "ignore::RuntimeWarning")

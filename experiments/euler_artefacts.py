@@ -12,10 +12,10 @@ alpha3 = 0.5 (configs/fig6.toml: both starts, 100 s + 200 s) it computes, on the
 - the exact event-driven cube (``integrate.method = "exact"``) with the same initial
   positions and the same transient and window: it differs from Euler by the time stepping
   only, so Euler-vs-exact is the pure discretisation error;
-- the theory cube (``legjax.theory_cube.run_theory``: uniform starts, t -> infinity); exact-vs-
+- the theory cube (``legjax.theory.cube.run_theory``: uniform starts, t -> infinity); exact-vs-
   theory is the part that no dt removes (finite window, equally spaced starts).
 
-and the circular W1 per vbar slice (``legjax.compare.distances``). It prints a table per
+and the circular W1 per vbar slice (``legjax.cube.compare.distances``). It prints a table per
 (config, start) -- median and max W1 per dt, on and off the knife-edge speeds where L1's
 retraction ``D / (vbar v_p dt)`` is a whole number of steps -- writes the W1 values as
 ``w1.nc`` and ``w1.csv`` under ``--out`` and draws W1 against vbar per dt (log y) with the
@@ -52,7 +52,7 @@ def cubes(name: str, n_ic: int) -> dict:
     """{"theory", "exact", dt...: cube} for configs/<name>.toml with ``n_ic`` starts."""
     import legjax
     from legjax import config
-    from legjax.theory_cube import run_theory
+    from legjax.theory.cube import run_theory
 
     sets = [f"sweep.ic.num={n_ic}"]
     base = config.load(ROOT / "configs" / f"{name}.toml", sets)
@@ -71,7 +71,7 @@ def w1_table(cs: dict):
     """W1 per (reference, method, start, vbar) as an xarray DataArray."""
     import xarray as xr
 
-    from legjax import compare
+    from legjax.cube import compare
 
     methods = [*(f"euler dt={dt:g}" for dt in DTS), "exact"]
     refs = ["exact", "theory"]
@@ -118,7 +118,8 @@ def drift(n_ic: int = 100, starts=(50.0, 100.0, 200.0)) -> dict:
     difference of the two legs' Euler periods accumulates (neutral stability: nothing pulls the
     phase back); a fixed O(dt) bias does not grow."""
     import legjax
-    from legjax import config, reduce
+    from legjax import config
+    from legjax.cube import reduce
 
     out = {}
     for t in starts:
@@ -133,9 +134,9 @@ def drift(n_ic: int = 100, starts=(50.0, 100.0, 200.0)) -> dict:
 
 def periods(dt: float = 0.01, vbars=(0.9, 0.98, 1.0), n_ic: int = 100) -> list[str]:
     """Mean Euler periods (steps) of L1 and L2 over 400 s after a 50 s transient (M1,
-    alpha1 = -0.6, retraction starts; ``legjax.reference``, the numpy baseline) against the
+    alpha1 = -0.6, retraction starts; ``legjax.engine.reference``, the numpy baseline) against the
     exact T1 / dt."""
-    from legjax import reference
+    from legjax.engine import reference
 
     lines = [f"Euler periods at dt = {dt:g} (steps; M1, alpha1 = -0.6, {n_ic} starts)",
              "vbar | exact T1/dt | L1 (sender) | L2 (mean over runs) | L2 - L1 median"]  # fmt: skip
@@ -162,7 +163,8 @@ def other_steps(n_ic: int = 100) -> list[str]:
     (dt = 50/5376 ~ 0.0093: 215.04 steps per half-cycle at vbar = 1, still a whole number of
     steps in the transient and the window) and for a finer one (dt = 0.00125)."""
     import legjax
-    from legjax import compare, config
+    from legjax import config
+    from legjax.cube import compare
 
     lines = ["W1 Euler vs exact at vbar = 0.98 | 1 for other steps"]
     for name, _ in CASES:

@@ -26,7 +26,9 @@ import time
 
 import numpy as np
 
-from legjax import m3dyn, paper, theory
+from legjax import theory
+from legjax.plot import m3 as m3plot
+from legjax.theory import m3dyn, paper
 
 NS = (1, 10, 15, 20, 40, 80, 160)  # iterates whose pieces are counted
 
@@ -111,7 +113,7 @@ def main(argv=None):
     for name, (v, a) in sweeps.items():
         ds = m3dyn.bifurcation(v, a, **run)
         ds.to_netcdf(out / f"{name}.nc")
-        m3dyn.plot_bifurcation(ds, out / f"{name}.png")
+        m3plot.plot_bifurcation(ds, out / f"{name}.png")
         report[name] = _print_summary(f"{name} ({time.time() - t0:.0f} s)", ds)
         report[name]["crossings"] = m3dyn.crossings(ds)
 
@@ -162,7 +164,7 @@ def main(argv=None):
     report["examples"] = {}
     print("\n== example points (Sigma_r^n of Fig. 6A; no parameters given in the paper) ==")
     for name, (v, a) in examples.items():
-        m3dyn.plot_example_iterates(v, a, out / f"iterates_{name}.png")
+        m3plot.plot_example_iterates(v, a, out / f"iterates_{name}.png")
         pieces = [len(theory.iterate(3, v, a, "retraction", n)) for n in NS]
         lam = m3dyn.lyapunov(v, a, 0.0, "retraction")
         rot = m3dyn.rotation_number(v, a, 0.0, "retraction")

@@ -23,11 +23,10 @@ import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 
-__version__ = "0.1.0"
-
+from legjax._version import __version__ as __version__  # noqa: E402
 from legjax.config import Config as Config  # noqa: E402
 from legjax.config import ConfigError as ConfigError  # noqa: E402
 from legjax.config import load as load_config  # noqa: E402, F401
-from legjax.io import open_cube as open_cube  # noqa: E402
-from legjax.io import write_cube as write_cube  # noqa: E402
+from legjax.cube.io import open_cube as open_cube  # noqa: E402
+from legjax.cube.io import write_cube as write_cube  # noqa: E402
 from legjax.sweep import run_sweep as run_sweep  # noqa: E402

@@ -136,7 +136,7 @@ def _bar(args, total: int, unit: str, desc: str):
 
 def _theory(args) -> int:
     import legjax
-    from legjax.theory_cube import run_theory
+    from legjax.theory.cube import run_theory
 
     cfg, out = _load(args, lambda p: p.with_name(p.stem + "-theory.nc"))
     bar, progress = _bar(args, len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar), "slice", "theory")
@@ -153,8 +153,8 @@ def _theory(args) -> int:
 
 
 def _chart(args) -> int:
-    from legjax import chart
-    from legjax.io import write_cube
+    from legjax.cube.io import write_cube
+    from legjax.theory import chart
 
     cfg = chart.load_chart_config(args.config, args.overrides)
     out = Path(args.output or cfg.path)
@@ -196,10 +196,10 @@ def _reproduce(args) -> int:
 
 def _sweep(args) -> int:
     import legjax
-    from legjax import reduce
+    from legjax.cube import reduce
 
     cfg, out = _load(args)
-    from legjax.store import SweepStore, parts_dir
+    from legjax.cube.store import SweepStore, parts_dir
 
     if out.exists() and not args.overwrite and not parts_dir(out).exists():
         theirs = _cube_hash(out)
@@ -260,12 +260,12 @@ def _cube_hash(path: Path) -> str | None:
 
 def _plot(args) -> int:
     import legjax
-    from legjax.io import CubeError
+    from legjax.cube.io import CubeError
     from legjax.plot import plot_cube
 
     ds = legjax.open_cube(args.cube)
     if ds.attrs.get("kind") == "chart":
-        from legjax.chart_plot import plot_chart
+        from legjax.plot.chart import plot_chart
 
         out = plot_chart(ds, args.output or Path(args.cube).with_suffix(".png"))
         print(f"wrote {out}")
@@ -279,7 +279,7 @@ def _plot(args) -> int:
 
 def _info(args) -> int:
     import legjax
-    from legjax import reduce
+    from legjax.cube import reduce
 
     ds = legjax.open_cube(args.cube)
     print(f"{args.cube}")
@@ -303,18 +303,19 @@ def _info(args) -> int:
 
 def _compare(args) -> int:
     import legjax
-    from legjax import compare
+    from legjax.cube import compare
+    from legjax.plot.compare import plot_side_by_side
 
     a, b = legjax.open_cube(args.a), legjax.open_cube(args.b)
     print(compare.table(compare.distances(a, b)))
     if args.output:
-        out = compare.plot_side_by_side(a, b, args.output, start=args.start, alpha=args.alpha)
+        out = plot_side_by_side(a, b, args.output, start=args.start, alpha=args.alpha)
         print(f"wrote {out}")
     return 0
 
 
 def _figure(args) -> int:
-    from legjax import figures
+    from legjax.plot import figures
 
     if args.figure == "gait":
         return _gait(args)
@@ -335,7 +336,7 @@ def _figure(args) -> int:
 
 def _gait(args) -> int:
     import legjax
-    from legjax import gait
+    from legjax.plot import gait
 
     cfg = legjax.load_config(args.config, args.overrides)
     out = args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png"
@@ -355,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         from legjax.config import ConfigError
-        from legjax.io import CubeError
+        from legjax.cube.io import CubeError
 
         verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare,
                  "theory": _theory, "figure": _figure, "chart": _chart,

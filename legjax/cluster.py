@@ -4,7 +4,7 @@
 becomes one task that receives only its chunk's rows, runs the engine's ``Kernel`` on a
 worker (``run_chunk``, padded to a multiple of the *worker's* device count) and sends the
 per-run results back. The client calls ``finish`` for each chunk as it arrives, so chunk files
-(``legjax.store``) and progress are written on the client: workers need no shared filesystem.
+(``legjax.cube.store``) and progress are written on the client: workers need no shared filesystem.
 A run's arithmetic does not depend on which chunk or process computed it, so the cube equals
 the local executor's bit for bit (same backend and dtype on every worker).
 
@@ -18,8 +18,8 @@ import uuid
 
 import numpy as np
 
-from legjax import simulate
 from legjax.config import ConfigError
+from legjax.engine import simulate
 
 INFLIGHT_PER_THREAD = 2  # tasks in flight per worker thread: bounded memory, no idle worker
 _MISSING = 'run.executor = "dask" needs dask.distributed: pip install "dask[distributed]"'

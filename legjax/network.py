@@ -3,7 +3,7 @@ coupling tensor ``alpha[k, sender, receiver]`` of eq. 5 and seeded initial state
 
 A network is validated once, here (``parse``), into an immutable ``Network``; ``legjax.config``
 calls it for every preset other than ``"pair"``, whose one-coupling grid keeps its own, older
-path (``simulate.pair_grid``). Tensor channels ``k`` are those of ``legjax.model.CHANNELS``.
+path (``simulate.pair_grid``). Tensor channels ``k`` are those of ``CHANNELS`` below.
 
 Mechanism variants, per coupling entry (``variant`` key; ``"paper"`` is eqs. 2-4):
 
@@ -28,7 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from legjax.model import CHANNELS
+# Channels k of the coupling tensor alpha[k, sender, receiver]: the paper's M1-M3 (eqs. 2-4)
+# shift the receiver's PEP; "M4" (targeting) shifts its AEP; "M2T" is M2 by duration after the
+# sender's switch to retraction instead of by position (the forms are in ``Coupling`` below).
+CHANNELS = ("M1", "M2", "M3", "M4", "M2T")
 
 HEXAPOD_LEGS = ("L1", "L2", "L3", "R1", "R2", "R3")
 DEFAULT_REFERENCE = "L3"
@@ -62,7 +65,7 @@ class Coupling:
 
     @property
     def channel(self) -> int:
-        """Index ``k`` into ``model.CHANNELS`` (M3 "velocity" shares M3's channel: its gain
+        """Index ``k`` into ``CHANNELS`` (M3 "velocity" shares M3's channel: its gain
         is folded into the per-run tensor)."""
         if self.mechanism == 2 and self.variant == "duration":
             return CHANNELS.index("M2T")
@@ -117,7 +120,7 @@ class Network:
 
     def tensor(self, vbar: float, scale: float = 1.0) -> np.ndarray:
         """``alpha[k, j, i]`` (len(CHANNELS), L, L) at speed ``vbar``, with the swept groups'
-        entries multiplied by ``scale`` (eq. 5; channels in ``model.CHANNELS``)."""
+        entries multiplied by ``scale`` (eq. 5; channels in ``CHANNELS``)."""
         L = len(self.legs)
         a = np.zeros((len(CHANNELS), L, L))
         for c in self.couplings:

@@ -26,7 +26,7 @@ QUICK_SWEEP = ["sweep.vbar.num=8", "sweep.ic.num=24"]
 QUICK_CHART = ["chart.vbar.num=24", "chart.alpha.num=24", "chart.nx=201", "chart.n_max=20",
                "chart.workers=1"]  # fmt: skip
 QUICK_CHART_M3 = ["chart.vbar.num=16", "chart.alpha.num=16", "chart.nx=201"]
-TWO_CYCLE = (0.3, 1.2)  # region III point whose Sigma* is a two-cycle (legjax.m3dyn)
+TWO_CYCLE = (0.3, 1.2)  # region III point whose Sigma* is a two-cycle (legjax.theory.m3dyn)
 CHAOS = (0.1, 0.5)  # the paper gives no parameters; its alpha3 and lowest speed (docs/m3.md)
 
 
@@ -63,13 +63,14 @@ def _fig2(out: Path, quick: bool) -> list[Path]:
 
 
 def _fig3(out: Path, quick: bool) -> list[Path]:
-    from legjax import figures
+    from legjax.plot import figures
 
     return [Path(figures.fig3(1, 0.9, -0.5, "retraction", out=out / "fig3_A-E.png"))]
 
 
 def _chart(out: Path, quick: bool, mechanism: int, charts: dict) -> Path:
-    from legjax import chart, chart_plot
+    from legjax.plot import chart as chart_plot
+    from legjax.theory import chart
 
     # M3 converges geometrically (status "limit"): fewer points, not fewer cycles
     quick_set = QUICK_CHART if mechanism < 3 else QUICK_CHART_M3
@@ -80,7 +81,7 @@ def _chart(out: Path, quick: bool, mechanism: int, charts: dict) -> Path:
 
 
 def _compression(out: Path, charts: dict) -> list[Path]:
-    from legjax import chart_plot
+    from legjax.plot import chart as chart_plot
 
     ordered = [charts[m] for m in sorted(charts)]
     return [Path(chart_plot.plot_compression(ordered, out / "phase_compression.png"))]
@@ -88,7 +89,7 @@ def _compression(out: Path, charts: dict) -> list[Path]:
 
 def _densities(out: Path, quick: bool, fig: int) -> list[Path]:
     from legjax import sweep
-    from legjax.theory_cube import run_theory
+    from legjax.theory.cube import run_theory
 
     paths, cache = [], {}
     for letter, name, start in DENSITIES[fig]:
@@ -105,7 +106,10 @@ def _densities(out: Path, quick: bool, fig: int) -> list[Path]:
 
 
 def _m3_samples(out: Path, quick: bool) -> list[Path]:
-    from legjax import figures, m3dyn, plot, theory
+    from legjax import plot, theory
+    from legjax.plot import figures
+    from legjax.plot import m3 as m3plot
+    from legjax.theory import m3dyn
 
     plt = plot._pyplot()
     v, a = TWO_CYCLE
@@ -122,7 +126,7 @@ def _m3_samples(out: Path, quick: bool) -> list[Path]:
     fig.suptitle(f"Fig. 6A two-cycle sample: M3, vbar = {v:g}, alpha3 = {a:g}", fontsize=10)
     two = plot._save(fig, out / "fig6_two_cycle.png")
     chaos = out / "fig6_chaos.png"
-    m3dyn.plot_example_iterates(*CHAOS, chaos)
+    m3plot.plot_example_iterates(*CHAOS, chaos)
     return [two, chaos]
 
 

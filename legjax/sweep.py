@@ -6,8 +6,9 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from legjax import exact, io, simulate
 from legjax.config import Config
+from legjax.cube import io
+from legjax.engine import exact, simulate
 
 
 def run_sweep(
@@ -17,7 +18,7 @@ def run_sweep(
     ``xarray.Dataset``).
 
     progress(done_runs, total_runs) is called after each chunk. store: a
-    ``legjax.store.SweepStore`` to resume from and save every finished chunk to (the CLI
+    ``legjax.cube.store.SweepStore`` to resume from and save every finished chunk to (the CLI
     gives one; None computes in memory). executor: None for ``cfg.executor`` ("local": this
     process; "dask": ``legjax.cluster``), or an executor object.
     """

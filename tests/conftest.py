@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 import legjax  # noqa: F401  (enables x64 and the host devices before jax is used)
-from legjax import config, reduce, simulate
+from legjax import config
+from legjax.cube import reduce
+from legjax.engine import simulate
 
 BIN = 0.0075  # the paper's bin width
 

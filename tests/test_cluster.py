@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 import legjax
-from legjax import cluster, config, simulate, store, sweep
+from legjax import cluster, config, sweep
+from legjax.cube import store
+from legjax.engine import simulate
 
 distributed = pytest.importorskip("distributed")
 
@@ -76,7 +78,7 @@ def local_pair():
 
 def test_worker_devices(client):
     def devices():  # legjax before jax, as in a chunk task (XLA flags, x64)
-        from legjax import simulate as sim
+        from legjax.engine import simulate as sim
 
         return len(sim.jax.local_devices())
 

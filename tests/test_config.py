@@ -85,7 +85,7 @@ def test_shipped_configs_load():
     assert {"quickstart", "fig4b", "fig4c", "fig5", "fig6"} <= names
     for p in root.glob("*.toml"):
         if p.stem.startswith("chart_"):  # parameter charts have their own loader
-            from legjax import chart
+            from legjax.theory import chart
 
             assert chart.load_chart_config(p).mechanism == int(p.stem[-1])
         else:

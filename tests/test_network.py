@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from legjax import config, reduce, reference, simulate, sweep
+from legjax import config, sweep
 from legjax.config import ConfigError
+from legjax.cube import reduce
+from legjax.engine import reference, simulate
 from legjax.network import HEXAPOD_LEGS
 
 PAPER = Path(__file__).resolve().parents[1].parent / "shared/paper/calvitti-beer-2000-part1.txt"

@@ -72,7 +72,7 @@ def test_notebook_runs_and_shows_the_comparison(executed):
         assert (work / name).is_file()
     # the cube's own config and hash are shown
     assert "config_hash:" in text and '[network]\npreset = "pair"' in text
-    # legjax.compare.table of the sweep against its theory cube
+    # legjax.cube.compare.table of the sweep against its theory cube
     assert "A: euler" in text and "B: theory" in text
     assert re.search(r"start\s+alpha\s+vbar\s+w1\s+l1\s+overlap\s+band_shift", text)
     assert "w1 over 16 of 16 slices" in text

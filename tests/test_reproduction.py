@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 
 import legjax
-from legjax import compare, config, m3dyn, model, paper, theory
-from legjax.theory_cube import run_theory
+from legjax import config, theory
+from legjax.cube import compare
+from legjax.engine import model
+from legjax.theory import m3dyn, paper
+from legjax.theory.cube import run_theory
 
 G = (math.sqrt(5) - 1) / 2  # the golden section (sqrt5 - 1)/2
 CONFIGS = __import__("pathlib").Path(__file__).resolve().parents[1] / "configs"
@@ -290,7 +293,7 @@ def test_report_cites_only_existing_tests_and_covers_every_equation():
 
     root = CONFIGS.parent
     text = (root / "docs" / "reproduction.md").read_text()
-    cited = set(re.findall(r"tests/(test_\w+\.py)::(test_\w+)", text))
+    cited = set(re.findall(r"tests/((?:\w+/)?test_\w+\.py)::(test_\w+)", text))
     assert len(cited) > 40
     names = {}
     for file in {f for f, _ in cited}:

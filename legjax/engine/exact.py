@@ -1,0 +1,375 @@
+"""Exact event-driven integration of a one-way pair (``integrate.method = "exact"``).
+
+Normative: ``docs/exact-spec.md``. There is no time step: the sender L1 is uncoupled, so its
+cycle is known in closed form (protraction onsets at ``t = k T1``), and the receiver's PEP over
+one cycle is three linear pieces in local time (segments 0, 1, 2: L1 protracting, L1 inside
+M2's window, rest of L1's retraction; eqs. 5, 7, 12, 13). Between events L2's position is
+linear in time too, so each event time is the root of a linear equation:
+
+- a protracting L2 reaches the IAEP after ``(iaep - x) / v_p``;
+- a retracting L2 meets the PEP after ``(x - pep) / (u_r + slope)``, or at once (a segment
+  start at which the PEP jumps up past ``x``: M2's shadowing, Fig. 1B);
+- otherwise the segment ends first, and the check is repeated at the next segment's start.
+
+``one_cycle`` propagates one L1 cycle in its own local time ``s in [0, T1)`` (so no time error
+accumulates over cycles) with a ``lax.while_loop`` over events; ``run_one`` loops over cycles
+with a static count and accumulates the circular phase statistics of the window cycles;
+``run_batch`` is its vmap over runs, and ``run_chunks`` shards chunks of runs over the local
+devices with the Euler engine's helpers (``simulate.sharded_jit``, ``simulate.map_chunks``).
+
+Couplings are general: ``a = (a1, a2, a3)`` per run (a pair config has one nonzero entry, a
+combined mechanism several).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from legjax.engine import simulate
+
+MAX_EVENTS = 64  # default per-cycle switch budget (``integrate.max_events``)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ExactParams:
+    """Parameters of one run of the exact pair engine; swept quantities are array leaves.
+
+    ur: () float, retraction speed ``u_r = vbar * v_p`` of both legs (``v_r = -u_r``).
+    a: (3,) float, coupling strengths ``(a1, a2, a3)`` of M1, M2, M3 from L1 to L2.
+    vp, iaep, ipep, c: static floats (protraction speed, IAEP, IPEP, M2 window constant).
+    max_events: static int, switches (either kind) processed per cycle before the rest of the
+        cycle is handled as chatter (``docs/exact-spec.md``).
+    """
+
+    ur: jax.Array
+    a: jax.Array
+    vp: float = dataclasses.field(default=1.0, metadata=dict(static=True))
+    iaep: float = dataclasses.field(default=1.0, metadata=dict(static=True))
+    ipep: float = dataclasses.field(default=-1.0, metadata=dict(static=True))
+    c: float = dataclasses.field(default=0.1, metadata=dict(static=True))
+    max_events: int = dataclasses.field(default=MAX_EVENTS, metadata=dict(static=True))
+
+
+def params(
+    vbar,
+    a,
+    *,
+    vp: float = 1.0,
+    iaep: float = 1.0,
+    ipep: float = -1.0,
+    c: float = 0.1,
+    max_events: int = MAX_EVENTS,
+    dtype: str = "float64",
+) -> ExactParams:
+    """``ExactParams`` from the paper's quantities: vbar () or (runs,) normalized speed,
+    a (3,) or (runs, 3) couplings (a1, a2, a3); the leaves get ``dtype``."""
+    ur = np.asarray(np.asarray(vbar, np.float64) * vp, dtype)
+    return ExactParams(
+        ur=ur, a=np.asarray(a, dtype), vp=vp, iaep=iaep, ipep=ipep, c=c, max_events=max_events
+    )
+
+
+class Cycle(NamedTuple):
+    """L2 over one cycle of L1 (local time ``s in [0, T1)``); all scalars.
+
+    x, prot: L2's state at the end of the cycle (the next onset of L1), float / bool.
+    onsets: int32, protraction onsets of L2 in the cycle (chatter onsets included).
+    first: float, local time of the first onset (config time units), NaN when none.
+    defined: bool, exactly one onset and no chatter: the cycle has a phase ``first / T1``.
+    chatter: int32, onsets with the PEP above the AEP, plus one if the cycle ran out of
+        ``max_events``.
+    events: int32, switches processed (either kind).
+    """
+
+    x: jax.Array
+    prot: jax.Array
+    onsets: jax.Array
+    first: jax.Array
+    defined: jax.Array
+    chatter: jax.Array
+    events: jax.Array
+
+
+class ExactResult(NamedTuple):
+    """Per-run results (batched: leading ``runs`` axis), field-compatible with
+    ``simulate.RunResult`` for ``io.make_cube`` (P = 1 phased leg, L = 2 legs).
+
+    phase: (1,) float in [0, 1), circular mean relative phase of L2, NaN when no window
+        cycle was defined.
+    resultant: (1,) float, mean resultant length, NaN when no window cycle was defined.
+    cycles, undefined: (1,) int32, window cycles with / without a defined phase.
+    onsets: (2,) int32, protraction onsets of L1 and L2 in the window cycles (L1: one per
+        window cycle, the onset that opens it).
+    chatter: () int32, chatter onsets in the window cycles (``Cycle.chatter`` summed).
+    x, prot: (2,) state at the end of the last window cycle (L1 at IPEP, protracting).
+    """
+
+    phase: jax.Array
+    resultant: jax.Array
+    cycles: jax.Array
+    undefined: jax.Array
+    onsets: jax.Array
+    chatter: jax.Array
+    x: jax.Array
+    prot: jax.Array
+
+
+class _Seg(NamedTuple):
+    """The PEP of L2 over one cycle: ``pep(s) = pep0[j] + slope[j] * (s - bounds[j])`` on
+    segment ``j``'s ``[bounds[j], bounds[j + 1])``."""
+
+    bounds: jax.Array  # (4,) 0, Tp, Tp + w, T1
+    pep0: jax.Array  # (3,)
+    slope: jax.Array  # (3,)
+    t1: jax.Array  # ()
+
+
+def period(vbar, vp: float, iaep: float, ipep: float):
+    """Period ``T1 = D / v_p + D / (vbar v_p)`` of an uncoupled leg (config time units), in
+    the precision of ``vbar`` and in the order the engine computes it."""
+    d = abs(iaep - ipep)
+    return d / vp + d / (vbar * vp)
+
+
+def _segments(p: ExactParams, dtype) -> _Seg:
+    d = abs(p.iaep - p.ipep)
+    ur = p.ur
+    tp = jnp.asarray(d / p.vp, dtype)
+    # L1 is inside M2's window (1 - c) IAEP <= x1 <= IAEP for c IAEP / u_r after its AEP; the
+    # clip keeps the window inside the retraction (empty if IAEP <= 0, all of it if the
+    # window reaches below the IPEP), as the Euler engine's position test would have it.
+    w = jnp.asarray(min(max(p.c * p.iaep, 0.0), d), dtype) / ur
+    t1 = tp + jnp.asarray(d, dtype) / ur
+    a1, a2, a3 = p.a[0], p.a[1], p.a[2]
+    slope = a3 * ur / jnp.asarray(d, dtype)  # M3 = (IAEP - x1) / D rises at u_r / D
+    ipep = jnp.asarray(p.ipep, dtype)
+    zero = jnp.zeros((), dtype)
+    return _Seg(
+        bounds=jnp.stack([zero, tp, tp + w, t1]),
+        pep0=jnp.stack([ipep + a1, ipep + a2, ipep + slope * w]),
+        slope=jnp.stack([zero, slope, slope]),
+        t1=t1,
+    )
+
+
+class _Ev(NamedTuple):
+    """Carry of the event loop of one cycle."""
+
+    s: jax.Array  # () local time
+    seg: jax.Array  # () int32 current segment; 3 = cycle done
+    x: jax.Array
+    prot: jax.Array
+    pinned: jax.Array  # () bool, chattering: held at (IAEP, retracting) until the segment end
+    events: jax.Array
+    onsets: jax.Array
+    first: jax.Array
+    chatter: jax.Array
+
+
+def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
+    """``one_cycle`` with the segments ``g`` precomputed (they are the same every cycle); an
+    inactive cycle (``active`` False) processes nothing and returns the state unchanged, at
+    the cost of one loop test, so a run with fewer cycles than the batch's static count
+    costs little more than its own."""
+    dtype = x.dtype
+    ur, vp, iaep = p.ur, jnp.asarray(p.vp, dtype), jnp.asarray(p.iaep, dtype)
+    inf = jnp.asarray(jnp.inf, dtype)
+    i32 = jnp.int32
+
+    def body(e: _Ev) -> _Ev:
+        # Three-way selects, not gathers: under vmap a dynamic index becomes a gather per
+        # iteration, which XLA:CPU runs far slower than elementwise selects.
+        s0, s1 = e.seg == 0, e.seg == 1
+        pick = lambda v: jnp.where(s0, v[0], jnp.where(s1, v[1], v[2]))  # noqa: E731
+        lo = pick(g.bounds)
+        hi = jnp.where(s0, g.bounds[1], jnp.where(s1, g.bounds[2], g.bounds[3]))
+        sl = pick(g.slope)
+        pep = pick(g.pep0) + sl * (e.s - lo)
+        tau_seg = hi - e.s
+        tau_aep = jnp.maximum((iaep - e.x) / vp, 0)
+        closing = ur + sl  # the gap x - pep shrinks at u_r + slope
+        meets = closing > 0
+        tau_pep = jnp.where(
+            e.x <= pep, 0, jnp.where(meets, (e.x - pep) / jnp.where(meets, closing, 1), inf)
+        )
+        tau = jnp.where(e.prot, tau_aep, tau_pep)
+        # An event at exactly the segment end belongs to the next segment (found by the
+        # check at its start), hence the strict inequality.
+        due = ~e.pinned & (tau < tau_seg)
+        switch = due & (e.events < p.max_events)
+        give_up = due & (e.events >= p.max_events)
+        onset = switch & ~e.prot
+        # A meeting inside a segment happens at x = pep <= IAEP; only a PEP that jumps above
+        # the AEP at a segment start (or one that L2 meets at its AEP) makes chatter.
+        chat = onset & (pep + sl * tau > iaep)
+
+        x_move = jnp.where(e.pinned, e.x, e.x + jnp.where(e.prot, vp, -ur) * tau_seg)
+        x_sw = jnp.where(e.prot | chat, iaep, e.x - ur * tau)
+        x_new = jnp.where(switch, x_sw, jnp.where(give_up, iaep, x_move))
+        prot_new = jnp.where(switch, ~e.prot & ~chat, jnp.where(give_up, False, e.prot))
+        return _Ev(
+            s=jnp.where(switch, e.s + tau, jnp.where(give_up, g.t1, hi)),
+            seg=jnp.where(switch, e.seg, jnp.where(give_up, 3, e.seg + 1)).astype(i32),
+            x=x_new,
+            prot=prot_new,
+            pinned=jnp.where(switch, chat, False),
+            events=e.events + switch.astype(i32),
+            onsets=e.onsets + onset.astype(i32),
+            first=jnp.where(onset & (e.onsets == 0), e.s + tau, e.first),
+            chatter=e.chatter + (chat | give_up).astype(i32),
+        )
+
+    # Every iteration either processes a switch (at most max_events) or ends a segment (3),
+    # so the loop runs at most max_events + 3 times: nothing loops forever.
+    e = _Ev(
+        s=jnp.zeros((), dtype), seg=jnp.where(active, 0, 3).astype(i32), x=x, prot=prot,
+        pinned=jnp.asarray(False), events=i32(0), onsets=i32(0),
+        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0),
+    )  # fmt: skip
+    e = jax.lax.while_loop(lambda e: e.seg < 3, body, e)
+    return Cycle(
+        x=e.x, prot=e.prot, onsets=e.onsets, first=e.first,
+        # A chatter onset stands for infinitely many onsets at one instant: undefined.
+        defined=(e.onsets == 1) & (e.chatter == 0), chatter=e.chatter, events=e.events,
+    )  # fmt: skip
+
+
+def one_cycle(x, prot, p: ExactParams) -> Cycle:
+    """Propagate L2 over one cycle of L1, from L1's protraction onset to the next.
+
+    x: () float, L2's position at the start (config units); prot: () bool, protracting.
+    p: ``ExactParams`` of one run. Returns a ``Cycle`` (end state, onsets, first onset time).
+    With ``first`` divided by ``period(...)`` this is one step of the first return map Sigma
+    and of the relative phase map (paper Sect. 3).
+    """
+    x = jnp.asarray(x, jnp.result_type(p.ur))
+    return _cycle(x, jnp.asarray(prot), p, _segments(p, x.dtype), True)
+
+
+def run_one(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int) -> ExactResult:
+    """Propagate one run over ``n_cycles`` cycles of L1 and reduce it to statistics.
+
+    x, prot: () L2's initial state at t = 0 (L1 at IPEP, protracting).
+    k_lo, k_hi: () int32, first and last window cycle of this run (``window_cycles``);
+        cycles after ``k_hi`` are skipped, so the final state is at ``(k_hi + 1) T1``.
+    n_cycles: static cycle count, at least ``k_hi + 1`` for every run of a batch.
+    """
+    dtype = x.dtype
+    g = _segments(p, dtype)
+    t1 = g.t1
+    i32 = jnp.int32
+    zi, zf = i32(0), jnp.zeros((), dtype)
+
+    def body(k, carry):
+        x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter = carry
+        cyc = _cycle(x, prot, p, g, k <= k_hi)
+        win = (k >= k_lo) & (k <= k_hi)
+        ok = win & cyc.defined
+        ang = (2 * math.pi) * (jnp.where(ok, cyc.first, 0) / t1)
+        return (
+            cyc.x, cyc.prot,
+            s_cos + jnp.where(ok, jnp.cos(ang), 0), s_sin + jnp.where(ok, jnp.sin(ang), 0),
+            cycles + ok.astype(i32), undefined + (win & ~cyc.defined).astype(i32),
+            on1 + win.astype(i32), on2 + jnp.where(win, cyc.onsets, 0),
+            chatter + jnp.where(win, cyc.chatter, 0),
+        )  # fmt: skip
+
+    carry = (x, prot, zf, zf, zi, zi, zi, zi, zi)
+    x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter = jax.lax.fori_loop(
+        0, n_cycles, body, carry
+    )
+    phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
+    return ExactResult(
+        phase=phase[None], resultant=resultant[None], cycles=cycles[None],
+        undefined=undefined[None], onsets=jnp.stack([on1, on2]), chatter=chatter,
+        x=jnp.stack([jnp.asarray(p.ipep, dtype), x]), prot=jnp.stack([jnp.asarray(True), prot]),
+    )  # fmt: skip
+
+
+def run_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int) -> ExactResult:
+    """``run_one`` vmapped over a leading run axis of every array leaf. Not jitted: see
+    ``compiled_batch``."""
+    fn = lambda *a: run_one(*a, n_cycles=n_cycles)  # noqa: E731
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0))(x, prot, p, k_lo, k_hi)
+
+
+_CACHE: dict = {}
+
+
+def compiled_batch(n_cycles: int):
+    """A jitted ``run_batch`` sharded over the local devices along the run axis (as the Euler
+    engine's), cached per cycle count (static parameters retrace through the pytree)."""
+    if n_cycles not in _CACHE:
+        _CACHE[n_cycles] = simulate.sharded_jit(
+            lambda *a: run_batch(*a, n_cycles=n_cycles),  # noqa: E731
+            independent=True,
+        )
+    return _CACHE[n_cycles]
+
+
+def window_cycles(t1: np.ndarray, transient: float, window: float) -> tuple[np.ndarray, ...]:
+    """First and last window cycle ``(k_lo, k_hi)`` of runs with periods ``t1`` (float64).
+
+    Cycle k is in the window iff ``k >= 1``, ``k T1 >= transient`` and
+    ``(k + 1) T1 < transient + window`` (``docs/exact-spec.md``); the inequalities are
+    decided in float64 whatever the engine's dtype. ``k_hi < k_lo`` when there is none.
+    Returns int32 arrays shaped like ``t1``.
+    """
+    t1 = np.asarray(t1, np.float64)
+    end = transient + window
+    lo = np.ceil(transient / t1)
+    # The quotient can round across an integer; settle on the product test itself.
+    lo = np.where((lo - 1) * t1 >= transient, lo - 1, lo)
+    lo = np.where(lo * t1 < transient, lo + 1, lo)
+    lo = np.maximum(lo, 1)
+    hi = np.floor(end / t1) - 1
+    hi = np.where((hi + 1) * t1 >= end, hi - 1, hi)
+    hi = np.where((hi + 2) * t1 < end, hi + 1, hi)
+    return lo.astype(np.int32), hi.astype(np.int32)
+
+
+def pair_grid(cfg) -> tuple[tuple, tuple[int, ...], int]:
+    """Flat runs of a pair sweep for the exact engine, in the Euler grid's C order over
+    ``(start, alpha, vbar, ic)`` (``simulate.pair_grid``, whose couplings ``alpha[:, k, 0, 1]``
+    become ``a``).
+
+    Returns ``((x, prot, params, k_lo, k_hi), grid_shape, n_cycles)``: L2's initial state
+    (runs,), ``ExactParams`` with (runs,) / (runs, 3) leaves, the window cycles (runs,) and the
+    static cycle count (the largest ``k_hi + 1``, from the shortest period).
+    """
+    dtype = np.dtype(cfg.dtype)
+    state, sp, shape = simulate.pair_grid(cfg)
+    vbar = np.broadcast_to(np.asarray(cfg.vbar, np.float64)[None, None, :, None], shape).ravel()
+    ur = vbar * cfg.vp
+    k_lo, k_hi = window_cycles(period(vbar, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient, cfg.window)
+    params = ExactParams(
+        ur=ur.astype(dtype), a=np.ascontiguousarray(sp.alpha[:, :, 0, 1]).astype(dtype),
+        vp=cfg.vp, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c, max_events=cfg.max_events,
+    )  # fmt: skip
+    args = (state.x[:, 1].copy(), state.prot[:, 1].copy(), params, k_lo, k_hi)
+    return args, shape, max(int(k_hi.max()) + 1, 0)
+
+
+def run_chunks(
+    args: tuple, n_cycles: int, *, chunk_size: int, progress: Callable | None = None, **kw
+) -> dict[str, np.ndarray]:
+    """Run every row of ``args`` (from ``pair_grid``) in chunks of at most ``chunk_size``
+    runs, sharded over the local devices (``simulate.map_chunks``; ``kw``: its ``store`` and
+    ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
+    ``ExactResult`` fields as numpy arrays with a leading run axis."""
+    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles,))
+    return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress, **kw)
+
+
+def run_sweep_results(cfg, progress: Callable | None = None, **kw):
+    """Every run of the pair sweep ``cfg``: ``(results, grid_shape)`` for ``io.make_cube``."""
+    args, shape, n_cycles = pair_grid(cfg)
+    return run_chunks(args, n_cycles, chunk_size=cfg.chunk_size, progress=progress, **kw), shape

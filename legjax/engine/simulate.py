@@ -1,0 +1,519 @@
+"""Euler integration of many runs: a jit-compiled ``lax.scan`` of ``model.step``, batched over
+runs (legs-first: each leg's row contiguous over the runs, ``run_one``), with the phase
+statistics streamed inside the scan (no trajectory is stored, so memory does not grow with the
+number of steps).
+
+Streaming reducer (``docs/euler-spec.md``). The per-step cost of the statistics is a shift and
+two ORs on one 64-bit word per leg: bits 0..31 of ``hist`` hold the leg's protraction flag
+after each step of the current block (bit 0 the newest), bits 32..62 flag the steps at which the
+leg switched to protraction with its PEP above its AEP (chatter). The flag itself is bit 0, so the
+word *is* the discrete half of the state and the scan carries nothing else per step.
+Every ``BLOCK`` = 31 steps the words are decoded with popcount / count-leading-zeros into onset
+step indices, cycles are closed and their phases accumulated (one division, cos and sin per block,
+not per step), and the words restart from the current flag.
+
+The transient is integrated without any bookkeeping: a cycle counts only if it starts at or
+after the end of the transient, so nothing from the transient is needed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from legjax.engine.model import (
+    LegState,
+    StepParams,
+    aep,
+    coupling_pattern,
+    has_aep_channel,
+    initial_timer,
+    step,
+)
+
+BLOCK = 31  # steps per decoded word: protraction history needs BLOCK + 1 bits, chatter BLOCK
+_CHAT = 32  # bit offset of the chatter history inside the word
+
+
+class PhaseAcc(NamedTuple):
+    """Running statistics of one run between blocks; ``P`` phased legs, ``L`` legs.
+
+    n1: () int32, window step of the last reference onset, -1 before the first.
+    count: (P,) int32, onsets of each phased leg in the current cycle (saturates at 2).
+    first: (P,) int32, window step of that leg's first onset in the current cycle.
+    s_cos, s_sin: (P,) float, sums of cos(2 pi phi), sin(2 pi phi) over defined cycles.
+    cycles, undefined: (P,) int32, counts of defined / undefined cycles.
+    onsets: (L,) int32, protraction onsets of every leg in the window.
+    last: (L,) int32, window step of every leg's last onset, -1 when none.
+    chatter: () int32, onsets (any leg) with PEP above AEP, in the window.
+    overflow: () int32, reference cycles lost because two closed within one block (possible
+        only when the reference leg is itself coupled and chatters).
+    """
+
+    n1: jax.Array
+    count: jax.Array
+    first: jax.Array
+    s_cos: jax.Array
+    s_sin: jax.Array
+    cycles: jax.Array
+    undefined: jax.Array
+    onsets: jax.Array
+    last: jax.Array
+    chatter: jax.Array
+    overflow: jax.Array
+
+
+class RunResult(NamedTuple):
+    """Per-run results (batched: leading ``runs`` axis).
+
+    phase: (P,) float in [0, 1), circular mean phase, NaN when no cycle was defined.
+    resultant: (P,) float, mean resultant length, NaN when no cycle was defined.
+    cycles, undefined: (P,) int32.
+    onsets: (L,) int32, protraction onsets per leg in the window.
+    last_onset: (L,) int32, step index (from t = 0) of each leg's last onset, -1 when none.
+    chatter, overflow: () int32.
+    x, prot: (L,) final state.
+    """
+
+    phase: jax.Array
+    resultant: jax.Array
+    cycles: jax.Array
+    undefined: jax.Array
+    onsets: jax.Array
+    last_onset: jax.Array
+    chatter: jax.Array
+    overflow: jax.Array
+    x: jax.Array
+    prot: jax.Array
+
+
+def _init_acc(legs: int, n_phased: int, dtype, batch: tuple[int, ...] = ()) -> PhaseAcc:
+    zi = jnp.zeros((n_phased, *batch), jnp.int32)
+    zf = jnp.zeros((n_phased, *batch), dtype)
+    return PhaseAcc(
+        n1=jnp.full(batch, -1, jnp.int32),
+        count=zi,
+        first=zi,
+        s_cos=zf,
+        s_sin=zf,
+        cycles=zi,
+        undefined=zi,
+        onsets=jnp.zeros((legs, *batch), jnp.int32),
+        last=jnp.full((legs, *batch), -1, jnp.int32),
+        chatter=jnp.zeros(batch, jnp.int32),
+        overflow=jnp.zeros(batch, jnp.int32),
+    )
+
+
+def _u64(v) -> jax.Array:
+    return jnp.asarray(v, jnp.uint64)
+
+
+def _popcount(w) -> jax.Array:
+    return jax.lax.population_count(w).astype(jnp.int32)
+
+
+def _earliest(w, nbits: int) -> jax.Array:
+    """Block step of the earliest onset in word ``w`` (bit k <-> step nbits - 1 - k)."""
+    return (nbits - 1 - (63 - jax.lax.clz(w).astype(jnp.int32))).astype(jnp.int32)
+
+
+def _latest(w, nbits: int) -> jax.Array:
+    """Block step of the latest onset in ``w`` (lowest set bit)."""
+    tz = _popcount((w & (~w + _u64(1))) - _u64(1))
+    return (nbits - 1 - tz).astype(jnp.int32)
+
+
+def _decode(acc: PhaseAcc, hist, base, nbits: int, ref: int, phased) -> PhaseAcc:
+    """Decode one block of ``nbits`` steps starting at window step ``base``.
+
+    hist: (L,) uint64 words as described in the module docstring.
+    """
+    low = _u64((1 << nbits) - 1)
+    onset = (~hist >> _u64(1)) & hist & low
+    chat = (hist >> _u64(_CHAT)) & low
+    any_on = onset != 0
+    acc = acc._replace(
+        onsets=acc.onsets + _popcount(onset),
+        last=jnp.where(any_on, base + _latest(onset, nbits), acc.last),
+        chatter=acc.chatter + jnp.sum(_popcount(chat), axis=0, dtype=jnp.int32),
+    )
+
+    o_ref = onset[ref]
+    has_ref = o_ref != 0
+    t_first = _earliest(o_ref, nbits)  # the onset that closes the current cycle
+    t_last = _latest(o_ref, nbits)  # the onset that opens the next one
+    lost = jnp.maximum(_popcount(o_ref) - 1, 0)
+
+    o_ph = onset[phased,]
+    # Bits of steps strictly before t_first are the bits above k = nbits - 1 - t_first.
+    k_first = _u64(nbits - 1 - t_first)
+    k_last = _u64(nbits - 1 - t_last)
+    before = jnp.where(has_ref, o_ph & ~((_u64(2) << k_first) - _u64(1)), o_ph)
+    after = o_ph & ((_u64(2) << k_last) - _u64(1))
+    n_before = _popcount(before)
+    total = jnp.minimum(acc.count + n_before, 2)
+    first = jnp.where(acc.count > 0, acc.first, base + _earliest(before, nbits))
+
+    close = has_ref & (acc.n1 >= 0)
+    ok = close & (total == 1)
+    dtype = acc.s_cos.dtype
+    n_ref = base + t_first
+    phi = (first - acc.n1).astype(dtype) / jnp.maximum(n_ref - acc.n1, 1).astype(dtype)
+    ang = (2 * math.pi) * phi
+    return acc._replace(
+        s_cos=acc.s_cos + jnp.where(ok, jnp.cos(ang), 0),
+        s_sin=acc.s_sin + jnp.where(ok, jnp.sin(ang), 0),
+        cycles=acc.cycles + ok.astype(jnp.int32),
+        undefined=acc.undefined + (close & ~ok).astype(jnp.int32),
+        n1=jnp.where(has_ref, base + t_last, acc.n1),
+        count=jnp.where(has_ref, jnp.minimum(_popcount(after), 2), total),
+        first=jnp.where(has_ref, base + _earliest(after, nbits), first),
+        overflow=acc.overflow + lost,
+    )
+
+
+def circular_summary(s_cos, s_sin, cycles) -> tuple[jax.Array, jax.Array]:
+    """Circular mean phase in [0, 1) and mean resultant length from the sums of
+    ``cos(2 pi phi)``, ``sin(2 pi phi)`` over ``cycles`` defined cycles (any equal shapes);
+    both NaN where ``cycles == 0`` (``docs/euler-spec.md``)."""
+    none = cycles == 0
+    phase = jnp.mod(jnp.arctan2(s_sin, s_cos) / (2 * math.pi), 1.0)
+    # mod can round a tiny negative angle up to exactly 1.0; phases live in [0, 1).
+    phase = jnp.where(phase >= 1.0, 0.0, phase)
+    resultant = jnp.hypot(s_cos, s_sin) / jnp.maximum(cycles, 1).astype(s_cos.dtype)
+    return jnp.where(none, jnp.nan, phase), jnp.where(none, jnp.nan, resultant)
+
+
+def run_one(
+    state: LegState,
+    p: StepParams,
+    *,
+    n_transient: int,
+    n_window: int,
+    ref: int = 0,
+    unroll: int = 1,
+) -> RunResult:
+    """Integrate one run, or a batch of runs, for ``n_transient + n_window`` steps and reduce
+    it to statistics.
+
+    state: initial ``LegState`` with x (L, *B), prot (L, *B): legs first, any batch axes B
+        trailing (empty for one run). Legs-first keeps each leg's row contiguous over runs,
+        which vectorises the step ~4x better on CPU than a vmapped (runs, L) layout.
+    p: ``StepParams`` with leaves of shape B (dxp, dxr) and (K, L, L, *B) (alpha).
+    n_transient, n_window: static step counts; a reference cycle is counted only when it
+        starts at a step >= n_transient and closes before the end (``docs/euler-spec.md``).
+    ref: static index of the reference leg; every other leg is phased against it.
+    unroll: static ``lax.scan`` unroll factor of the per-step loops.
+    """
+    legs, batch = state.x.shape[0], state.x.shape[1:]
+    phased = tuple(i for i in range(legs) if i != ref)
+    dtype = state.x.dtype
+    receivers = sorted({i for _, _, i in p.pattern})
+    can_chatter = jnp.asarray([i in receivers for i in range(legs)]).reshape(
+        (legs,) + (1,) * len(batch)
+    )
+
+    def dyn(s, _):
+        return step(s, p)[0], None
+
+    state, _ = jax.lax.scan(dyn, state, None, length=n_transient, unroll=unroll)
+
+    def inner(carry, _):
+        x, t, hist = carry
+        s0 = LegState(x, (hist & _u64(1)) == 1, t)
+        s, onset, peps = step(s0, p)
+        aeps = aep(s0, p) if has_aep_channel(p) else p.iaep  # CSE'd with the step's own
+        chat = onset & can_chatter & (peps > aeps)
+        hist = (hist << _u64(1)) | s.prot.astype(jnp.uint64)
+        hist = hist | (chat.astype(jnp.uint64) << _u64(_CHAT))
+        return (s.x, s.t, hist), None
+
+    def run_block(carry, nbits: int):
+        x, t, prot, acc, base = carry
+        (x, t, hist), _ = jax.lax.scan(
+            inner, (x, t, prot.astype(jnp.uint64)), None, length=nbits, unroll=unroll
+        )
+        acc = _decode(acc, hist, base, nbits, ref, phased)
+        return (x, t, (hist & _u64(1)) == 1, acc, base + nbits)
+
+    carry = (state.x, state.t, state.prot, _init_acc(legs, len(phased), dtype, batch), jnp.int32(0))
+    n_blocks, rest = divmod(n_window, BLOCK)
+    carry, _ = jax.lax.scan(lambda c, _: (run_block(c, BLOCK), None), carry, None, length=n_blocks)
+    if rest:
+        carry = run_block(carry, rest)
+    x, _, prot, acc, _ = carry
+
+    phase, resultant = circular_summary(acc.s_cos, acc.s_sin, acc.cycles)
+    return RunResult(
+        phase=phase,
+        resultant=resultant,
+        cycles=acc.cycles,
+        undefined=acc.undefined,
+        onsets=acc.onsets,
+        last_onset=jnp.where(acc.last >= 0, acc.last + n_transient, -1),
+        chatter=acc.chatter,
+        overflow=acc.overflow,
+        x=x,
+        prot=prot,
+    )
+
+
+def run_batch(
+    state: LegState,
+    p: StepParams,
+    *,
+    n_transient: int,
+    n_window: int,
+    ref: int = 0,
+    unroll: int = 1,
+) -> RunResult:
+    """``run_one`` over a leading run axis of every array leaf (the one batching boundary of
+    the package): the run axis is moved last, so ``run_one`` works on contiguous per-leg rows,
+    and moved back in the results. Not jitted: see ``compiled_batch``."""
+    last = lambda a: None if a is None else jnp.moveaxis(a, 0, -1)  # noqa: E731
+    state = LegState(last(state.x), last(state.prot), last(state.t))
+    p = dataclasses.replace(p, alpha=last(p.alpha))
+    res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll)
+    return jax.tree_util.tree_map(last, res)
+
+
+_CACHE: dict = {}
+
+
+def sharded_jit(fn, *, independent: bool = False):
+    """``jax.jit(fn)`` with every argument and result sharded over all local devices along
+    its leading (run) axis; a plain ``jax.jit`` on one device. Shared by the Euler and the
+    exact engine (``legjax.engine.exact``).
+
+    independent: run ``fn`` on each device's rows separately (``jax.shard_map``), for a
+    ``fn`` whose runs do not interact. That matters for data-dependent loops: a vmapped
+    ``lax.while_loop`` partitioned by XLA's SPMD pass tests its condition over all devices
+    (a cross-device reduction every iteration), while under ``shard_map`` each device loops
+    only as long as its own rows need.
+    """
+    devices = jax.local_devices()
+    if len(devices) == 1:
+        return jax.jit(fn)
+    mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
+    spec = jax.sharding.PartitionSpec("runs")
+    if independent:
+        # check_vma=False: fn uses no collectives, and its loops start from constants (a
+        # zero time, zero counts) that the replication checker would otherwise reject.
+        mapped = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+        return jax.jit(mapped)
+    shard = jax.sharding.NamedSharding(mesh, spec)
+    return jax.jit(fn, in_shardings=shard, out_shardings=shard)
+
+
+def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 1):
+    """A jitted ``run_batch`` for the given static settings, sharded over all local devices
+    along the run axis (a no-op on one device). Cached per setting."""
+    key = (n_transient, n_window, ref, unroll)
+    if key not in _CACHE:
+        fn = lambda s, q: run_batch(  # noqa: E731
+            s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
+        )
+        _CACHE[key] = sharded_jit(fn)
+    return _CACHE[key]
+
+
+def pair_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
+    """Flat runs of a pair sweep, in C order over ``(start, alpha, vbar, ic)``.
+
+    L1 (the sender, leg 0) starts at ``(IPEP, v_p)``; L2 at ``x0`` in the start's velocity.
+    Returns numpy-backed ``(state, params, grid_shape)`` with a leading run axis of length
+    ``prod(grid_shape)``.
+    """
+    dtype = np.dtype(cfg.dtype)
+    shape = (len(cfg.starts), len(cfg.alpha), len(cfg.vbar), len(cfg.x0))
+    prot2, alpha, vbar, x0 = np.meshgrid(
+        np.array([s == "protraction" for s in cfg.starts]),
+        cfg.alpha, cfg.vbar, cfg.x0, indexing="ij",
+    )  # fmt: skip
+    runs = x0.size
+    x = np.stack([np.full(runs, cfg.ipep), x0.ravel()], axis=1).astype(dtype)
+    prot = np.stack([np.ones(runs, bool), prot2.ravel()], axis=1)
+    a = np.zeros((runs, 3, 2, 2), dtype)
+    a[:, cfg.mechanism - 1, 0, 1] = alpha.ravel()
+    # v_r * dt as (-vbar * v_p) * dt, the order the numpy baseline uses too.
+    dxr = ((-vbar.ravel() * cfg.vp) * cfg.dt).astype(dtype)
+    dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
+    params = StepParams(
+        dxp=dxp, dxr=dxr, alpha=a, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+        pattern=((cfg.mechanism - 1, 0, 1),),
+    )  # fmt: skip
+    return LegState(x, prot), params, shape
+
+
+def network_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
+    """Flat runs of a network sweep, in C order over ``(alpha, vbar, ic)``.
+
+    ``alpha`` values scale the swept coupling groups (``legjax.network``); initial state
+    ``ic`` is the same for every (alpha, vbar) (``Network.initial_states``). Returns
+    numpy-backed ``(state, params, grid_shape)`` with a leading run axis.
+    """
+    net = cfg.network
+    dtype = np.dtype(cfg.dtype)
+    x0, prot0 = net.initial_states(cfg.ipep, cfg.iaep)
+    na, nv, ni = len(cfg.alpha), len(cfg.vbar), net.n_ic
+    shape = (na, nv, ni)
+    tensors = np.stack([np.stack([net.tensor(v, a) for v in cfg.vbar]) for a in cfg.alpha])
+    runs = na * nv * ni
+    alpha = np.broadcast_to(tensors[:, :, None], (na, nv, ni, *tensors.shape[2:]))
+    alpha = alpha.reshape(runs, *tensors.shape[2:]).astype(dtype)
+    vbar = np.broadcast_to(cfg.vbar[None, :, None], shape).ravel()
+    dxr = ((-vbar * cfg.vp) * cfg.dt).astype(dtype)
+    dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
+    x = np.broadcast_to(x0, (na * nv, *x0.shape)).reshape(runs, -1).astype(dtype)
+    prot = np.broadcast_to(prot0, (na * nv, *prot0.shape)).reshape(runs, -1)
+    durations = tuple((j, i, int(np.floor(d / cfg.dt + 1e-9))) for j, i, d in net.durations())
+    params = StepParams(
+        dxp=dxp, dxr=dxr, alpha=alpha, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+        pattern=coupling_pattern(alpha), durations=durations,
+    )  # fmt: skip
+    return LegState(x, prot, initial_timer(x, prot, params)), params, shape
+
+
+def _take(tree, lo: int, hi: int, size: int):
+    """Rows lo:hi of every leaf, padded to ``size`` rows by repeating the last row (so every
+    chunk has one static shape and compiles once)."""
+
+    def cut(a):
+        part = a[lo:hi]
+        if hi - lo < size:
+            pad = np.repeat(part[-1:], size - (hi - lo), axis=0)
+            part = np.concatenate([part, pad], axis=0)
+        return part
+
+    return jax.tree_util.tree_map(cut, tree)
+
+
+@dataclasses.dataclass(frozen=True)
+class Kernel:
+    """A picklable handle on a compiled batch function, ``module.factory(*args)``, built once
+    per process (so chunks can be shipped to other processes, ``legjax.cluster``)."""
+
+    module: str
+    factory: str
+    args: tuple
+
+    def __call__(self, *a):
+        return _kernel_fn(self)(*a)
+
+
+@functools.cache
+def _kernel_fn(k: Kernel):
+    return getattr(importlib.import_module(k.module), k.factory)(*k.args)
+
+
+def run_chunk(fn, args: tuple, lo: int, hi: int, size: int) -> dict[str, np.ndarray]:
+    """``fn`` on rows ``lo:hi`` of ``args`` padded to ``size`` rows; the result NamedTuple's
+    fields as numpy arrays of ``hi - lo`` rows."""
+    out = jax.device_get(fn(*_take(args, lo, hi, size)))
+    return {f: np.asarray(getattr(out, f))[: hi - lo] for f in out._fields}
+
+
+def map_chunks(
+    fn, args: tuple, *, chunk_size: int, progress=None, store=None, executor=None
+) -> dict[str, np.ndarray]:
+    """``fn(*args)`` over row chunks of at most ``chunk_size`` runs, results concatenated.
+
+    args: pytrees whose array leaves share a leading run axis. fn: a batched function of
+    them (a ``Kernel``, or any callable when run locally) returning a NamedTuple of arrays
+    with that run axis. Chunk ``k`` is rows ``[k * chunk_size, (k + 1) * chunk_size)``, padded
+    to a multiple of the local device count (so it shards evenly; every chunk has one shape
+    and ``fn`` compiles once). ``progress(done_runs, total_runs)`` is called after each chunk.
+
+    store: a ``legjax.cube.store.SweepStore``: its chunk size wins, its finished chunks are skipped
+    and every new one is saved as soon as it is done. executor: None (this process) or an
+    object with ``map(fn, args, bounds, todo, size, finish)`` (``legjax.cluster``).
+    Returns the NamedTuple's fields as numpy arrays with a leading run axis.
+    """
+    runs = jax.tree_util.tree_leaves(args)[0].shape[0]
+    if store is not None:
+        chunk_size = store.chunk_size
+    bounds = [(lo, min(lo + chunk_size, runs)) for lo in range(0, runs, chunk_size)]
+    ndev = len(jax.local_devices())
+    size = -(-min(chunk_size, runs) // ndev) * ndev
+    done = store.done() if store is not None else set()
+    todo = [k for k in range(len(bounds)) if k not in done]
+    finished = sum(bounds[k][1] - bounds[k][0] for k in done)
+    parts: dict[int, dict] = {}
+    if progress is not None and finished:
+        progress(finished, runs)
+
+    def finish(k: int, out: dict[str, np.ndarray]) -> None:
+        nonlocal finished
+        if store is not None:
+            store.write(k, out)
+        else:
+            parts[k] = out
+        finished += bounds[k][1] - bounds[k][0]
+        if progress is not None:
+            progress(finished, runs)
+
+    if executor is None:
+        for k in todo:
+            finish(k, run_chunk(fn, args, *bounds[k], size))
+    else:
+        executor.map(fn, args, bounds, todo, size, finish)
+    if store is not None:
+        return store.assemble()
+    ordered = [parts[k] for k in range(len(bounds))]
+    return {f: np.concatenate([p[f] for p in ordered]) for f in ordered[0]}
+
+
+def run_chunks(
+    state: LegState,
+    params: StepParams,
+    *,
+    n_transient: int,
+    n_window: int,
+    chunk_size: int,
+    ref: int = 0,
+    progress=None,
+    **kw,
+) -> dict[str, np.ndarray]:
+    """Run every row of ``state`` / ``params`` in chunks of at most ``chunk_size`` runs
+    (``map_chunks``; ``kw``: its ``store`` and ``executor``).
+
+    The chunk is rounded up to a multiple of the local device count and sharded over the
+    devices. ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
+    ``RunResult`` fields as numpy arrays with a leading run axis.
+    """
+    fn = Kernel("legjax.engine.simulate", "compiled_batch", (n_transient, n_window, ref))
+    return map_chunks(fn, (state, params), chunk_size=chunk_size, progress=progress, **kw)
+
+
+def onset_steps(state: LegState, params: StepParams, n_steps: int, max_onsets: int) -> np.ndarray:
+    """Diagnostic: step indices of the first ``max_onsets`` protraction onsets of every leg.
+
+    Runs the same ``model.step`` for ``n_steps`` steps, storing the per-step onset flags (so
+    memory grows with ``runs * n_steps``: for tests and small checks, not sweeps).
+    state, params: batched with a leading run axis. Returns (runs, legs, max_onsets) int64,
+    padded with -1.
+    """
+
+    def one(s, q):
+        def body(c, _):
+            c, on, _ = step(c, q)
+            return c, on
+
+        return jax.lax.scan(body, s, None, length=n_steps)[1]
+
+    flags = np.asarray(jax.jit(jax.vmap(one))(state, params))  # (runs, steps, legs)
+    runs, _, legs = flags.shape
+    out = np.full((runs, legs, max_onsets), -1, np.int64)
+    for r in range(runs):
+        for leg in range(legs):
+            idx = np.flatnonzero(flags[r, :, leg])[:max_onsets]
+            out[r, leg, : len(idx)] = idx
+    return out

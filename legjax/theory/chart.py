@@ -1,0 +1,254 @@
+"""Parameter charts (Figs. 4A, 5A, 6A) computed from the exact return maps, over (vbar, alpha).
+
+Each chart point is classified by ``classify`` from ``theory.first_return`` and
+``theory.asymptotic`` of both start families: the pieces of Sigma_r and Sigma_p and their
+sequences of intersections (the *signature*: two points lie in the same region of the paper's
+charts exactly when their signatures match), the iterations to reach Sigma*, the pieces of
+Sigma*, multiple stepping, what happens where no finite iteration count exists (limit,
+periodic orbit, none, chatter), and the phase compression (the fraction of start positions
+whose phi* falls in the main band, the one following vbar/(vbar+1)). ``run_chart`` maps it over
+a grid in worker processes (pure Python: one task per vbar row) and returns an
+``xarray.Dataset``; ``legjax chart CONFIG`` writes it.
+
+Chart configs are TOML with ``[chart] mechanism, vbar, alpha, nx, n_max, band, workers``, the
+sweep's ``[model]`` keys and ``[output] path`` (``docs/chart.md``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import copy
+import datetime
+import multiprocessing
+import os
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from legjax import config as _config
+from legjax.config import ConfigError
+
+STARTS = ("retraction", "protraction")
+STATUS = ("finite", "limit", "periodic", "none", "chatter")  # later = reported over earlier
+DEFAULTS = {
+    "model": dict(_config.DEFAULTS["model"]),
+    "chart": {"mechanism": 1, "vbar": {"start": 0.01, "stop": 1.0, "num": 100},
+              "alpha": {"start": -2.0, "stop": 0.0, "num": 100}, "nx": 2001, "n_max": 60,
+              "band": 0.05, "workers": 0},
+    "output": {"path": "results/chart.nc"},
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ChartConfig:
+    """A validated chart config. workers: processes (0 = one per core)."""
+
+    mechanism: int
+    vbar: np.ndarray
+    alpha: np.ndarray
+    nx: int
+    n_max: int
+    band: float
+    workers: int
+    path: str
+    geom: dict
+    data: dict = field(repr=False, compare=False)
+
+    def toml(self) -> str:
+        import tomli_w
+
+        return tomli_w.dumps(self.data)
+
+
+def load_chart_config(path, overrides=()) -> ChartConfig:
+    """Read, override (``--set``) and validate a chart config."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: malformed TOML: {e}") from None
+    for section in data:
+        if section not in DEFAULTS:
+            raise ConfigError(f"unknown section [{section}] in a chart config; allowed: "
+                              f"{', '.join(DEFAULTS)}")  # fmt: skip
+    full = copy.deepcopy(DEFAULTS)
+    for section, values in data.items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{section}] must be a table, got {values!r}")
+        for key in values:
+            if key not in DEFAULTS[section]:
+                raise ConfigError(f"unknown key {section}.{key}; allowed in {section}: "
+                                  f"{', '.join(sorted(DEFAULTS[section]))}")  # fmt: skip
+        full[section].update(values)
+    for assignment in overrides:
+        _config.apply_override(full, assignment)
+    return chart_from_dict(full)
+
+
+def chart_from_dict(full: dict) -> ChartConfig:
+    m, ch = full["model"], full["chart"]
+    sweep_like = _config.from_dict({"model": m, "sweep": {"vbar": [0.5]}})  # model checks
+    mech = ch["mechanism"]
+    if isinstance(mech, bool) or mech not in (1, 2, 3):
+        raise ConfigError(f"chart.mechanism must be 1, 2 or 3, got {mech!r}")
+    vbar = _config._grid("chart.vbar", ch["vbar"])
+    if np.any(vbar <= 0):
+        raise ConfigError(f"chart.vbar must be > 0, got min {vbar.min()}")
+    alpha = _config._grid("chart.alpha", ch["alpha"])
+    ints = {"nx": 2, "n_max": 1, "workers": 0}
+    for key, lo in ints.items():
+        v = ch[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ConfigError(f"chart.{key} must be an integer >= {lo}, got {v!r}")
+    band = _config._num("chart.band", ch["band"])
+    if not 0 < band < 0.5:
+        raise ConfigError(f"chart.band must lie in (0, 0.5) cycles, got {band}")
+    path = full["output"]["path"]
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
+    geom = dict(iaep=sweep_like.iaep, ipep=sweep_like.ipep, c=sweep_like.c, vp=sweep_like.vp)
+    return ChartConfig(mechanism=mech, vbar=vbar, alpha=alpha, nx=ch["nx"], n_max=ch["n_max"],
+                       band=band, workers=ch["workers"], path=path, geom=geom,
+                       data=full)  # fmt: skip
+
+
+def signature(pm) -> str:
+    """The sequence-of-intersections signature of a first-return map: one token per piece,
+    ``s0`` the IAEP and ``s1..`` the PEP pieces hit, cycles joined by ``/``, pieces by ``|``,
+    the image's color appended (``r`` / ``p``)."""
+    return "|".join(
+        "/".join(",".join(c) for c in p.sequence) + (":p" if p.protracting else ":r")
+        for p in pm.pieces
+    )
+
+
+def classify(mechanism, vbar, alpha, *, nx=2001, n_max=60, band=0.05, **geom) -> dict[str, Any]:
+    """Every chart field at one (vbar, alpha); see the module docstring.
+
+    Returns a dict: ``signature`` (str, both starts, ``" || "``-joined), ``pieces_first`` and
+    ``pieces_asymptotic`` ((2,) int: retraction, protraction), ``iterations`` (int, max over
+    ``nx`` start positions of both families, -1 if some has none), ``status`` (index into
+    ``STATUS``: the latest that occurs), ``period`` (largest period of a periodic piece, 0 if
+    none), ``multiple_stepping`` (some piece of Sigma_r or Sigma_p has >= 2 onsets of L2 in a
+    cycle without chatter), ``compression`` (fraction of the start positions of both families
+    whose phi* lies within ``band`` of vbar/(vbar+1)).
+    """
+    from legjax import theory
+
+    x = np.linspace(geom.get("ipep", -1.0), geom.get("iaep", 1.0), nx)[1:-1]  # open interval
+    sig, first, asym_pieces, iters, status, period, multi, comp = [], [], [], [], 0, 0, False, []
+    target = vbar / (vbar + 1)
+    for start in STARTS:
+        fr = theory.first_return(mechanism, vbar, alpha, start, **geom)
+        sig.append(signature(fr))
+        first.append(len(fr.pieces))
+        multi |= any(p.onsets >= 2 and not p.chatter for p in fr.pieces)
+        a = theory.asymptotic(mechanism, vbar, alpha, start, n_max=n_max, **geom)
+        asym_pieces.append(len(a.pieces))
+        it = a.iterations(x)
+        iters.append(-1 if np.any(it < 0) else int(it.max()))
+        for p in a.pieces:
+            s = "chatter" if p.chatter else p.status
+            status = max(status, STATUS.index(s))
+            if p.status == "periodic":
+                period = max(period, int(p.l))
+        phi = a.phi_star(x)
+        comp.append(np.abs(np.mod(phi - target + 0.5, 1.0) - 0.5) <= band)
+    return {
+        "signature": " || ".join(sig),
+        "pieces_first": np.array(first),
+        "pieces_asymptotic": np.array(asym_pieces),
+        "iterations": -1 if min(iters) < 0 else max(iters),
+        "status": status,
+        "period": period,
+        "multiple_stepping": multi,
+        "compression": float(np.mean(np.concatenate(comp))),
+    }
+
+
+def _row(args) -> list[dict]:
+    mechanism, vbar, alphas, kw = args
+    return [classify(mechanism, float(vbar), float(a), **kw) for a in alphas]
+
+
+def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = None):
+    """The chart Dataset over (vbar, alpha) (``docs/chart.md``); rows of vbar in parallel
+    worker processes (``cfg.workers``, 0 = one per core). ``progress(done_rows, rows)``."""
+    import xarray as xr
+
+    nv = len(cfg.vbar)
+    kw = dict(nx=cfg.nx, n_max=cfg.n_max, band=cfg.band, **cfg.geom)
+    tasks = [(cfg.mechanism, v, cfg.alpha, kw) for v in cfg.vbar]
+    rows: list = [None] * nv
+    workers = cfg.workers or os.cpu_count() or 1
+    t0 = datetime.datetime.now(datetime.UTC)
+    if workers == 1:
+        for i, t in enumerate(tasks):
+            rows[i] = _row(t)
+            if progress:
+                progress(i + 1, nv)
+    else:
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs jax
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            futures = {pool.submit(_row, t): i for i, t in enumerate(tasks)}
+            for done, f in enumerate(cf.as_completed(futures), 1):
+                rows[futures[f]] = f.result()
+                if progress:
+                    progress(done, nv)
+
+    def grid(name, dtype):
+        return np.array([[r[name] for r in row] for row in rows], dtype=dtype)
+
+    sigs = grid("signature", object)
+    names = sorted(set(sigs.ravel()))
+    labels = np.vectorize({s: k for k, s in enumerate(names)}.get, otypes=[np.int32])(sigs)
+    first = np.stack([np.stack([r["pieces_first"] for r in row]) for row in rows])
+    asym = np.stack([np.stack([r["pieces_asymptotic"] for r in row]) for row in rows])
+    dims = ("vbar", "alpha")
+    ds = xr.Dataset(
+        {
+            "iterations": (dims, grid("iterations", np.int32),
+                           {"long_name": "max over start positions and both starts of the "
+                            "smallest n with Sigma^(n+1) = Sigma^n; -1 where none"}),
+            "pieces_first": ((*dims, "start"), first.astype(np.int32),
+                             {"long_name": "pieces of Sigma_r / Sigma_p"}),
+            "pieces_asymptotic": ((*dims, "start"), asym.astype(np.int32),
+                                  {"long_name": "pieces of Sigma_r* / Sigma_p*"}),
+            "status": (dims, grid("status", np.int8),
+                       {"flag_values": np.arange(len(STATUS), dtype="i1"),
+                        "flag_meanings": " ".join(STATUS),
+                        "long_name": "latest of finite < limit < periodic < none < chatter "
+                        "over the pieces of both starts"}),
+            "multiple_stepping": (dims, grid("multiple_stepping", bool),
+                                  {"long_name": "some cycle of Sigma has >= 2 onsets of L2"}),
+            "period": (dims, grid("period", np.int32),
+                       {"long_name": "period (L1 cycles) of a periodic orbit; 0 where none"}),
+            "compression": (dims, grid("compression", float),
+                            {"long_name": "fraction of start positions (both starts) with "
+                             f"phi* within {cfg.band:g} of vbar/(vbar+1)"}),
+            "signature": (dims, labels, {"long_name": "region: index into signatures"}),
+            "signatures": (("region",), np.array(names, dtype=object),
+                           {"long_name": "sequence-of-intersections signature of Sigma_r || "
+                            "Sigma_p, pieces separated by |"}),
+        },
+        coords={"vbar": ("vbar", cfg.vbar), "alpha": ("alpha", cfg.alpha,
+                {"long_name": f"alpha_{cfg.mechanism}"}),
+                "start": ("start", np.array(STARTS, dtype=object))},
+    )  # fmt: skip
+    from legjax._version import __version__
+
+    ds.attrs.update({
+        "title": f"legjax parameter chart of M{cfg.mechanism}",
+        "kind": "chart", "mechanism": cfg.mechanism, "config": cfg.toml(), "nx": cfg.nx,
+        "n_max": cfg.n_max, "band": cfg.band, "legjax_version": __version__,
+        "created": t0.isoformat(timespec="seconds"), "workers": workers,
+        "wall_time_s": round((datetime.datetime.now(datetime.UTC) - t0).total_seconds(), 3),
+        **{k: float(v) for k, v in cfg.geom.items()},
+    })  # fmt: skip
+    return ds

@@ -1,0 +1,565 @@
+"""Return maps, their iterates and asymptotic forms, phase maps and densities (sects. 3-5).
+
+Every object here is computed exactly from the event-driven dynamics (``legjax.theory.cycle``), for
+any mechanism or combination of mechanisms and any (vbar, alpha): the pieces of a map are
+the intervals of initial positions that undergo the same sequence of intersections, found as
+roots of linear equations. Nothing is read off a grid. With ``fractions.Fraction`` arguments
+every number is an exact rational.
+
+Conventions (``docs/theory.md``): positions in [IPEP, IAEP]; a map is right-continuous (a
+breakpoint belongs to the piece on its right; the value *at* a breakpoint is a measure-zero
+choice); "protracting" is the color of the image (True = v_p, gray in the paper).
+
+Public API (names promised in the issues)::
+
+    m = first_return(mechanism, vbar, alpha, start)    # start: "retraction" | "protraction"
+    x1, protracting = m(x); m.breakpoints
+    iterate(mechanism, vbar, alpha, start, n)           # Sigma^n
+    iterations(mechanism, vbar, alpha, start)(x)        # smallest l, Sigma^(l+1) = Sigma^l
+    phi_star(mechanism, vbar, alpha, start)(x)          # phi* in [0, 1), NaN where undefined
+    asymptotic(...), density(...), fixed_points(...)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable
+from fractions import Fraction
+
+import numpy as np
+
+from legjax.theory.cycle import Aff, Geometry, Num, Oracle, one_cycle
+
+STARTS = ("retraction", "protraction")
+MICRO = 1e-12  # float pieces narrower than this are rounding artefacts (see _walk)
+TOL = 1e-12  # float tolerance of "equal" states and of convergence in the limit
+STATUS = ("finite", "limit", "periodic", "none")
+
+
+def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> Geometry:
+    """The pair geometry for ``mechanism`` (1, 2, 3 or a tuple such as (1, 2)) with strengths
+    ``alpha`` (a number, or a tuple matching ``mechanism``)."""
+    mechs = tuple(mechanism) if isinstance(mechanism, tuple | list) else (mechanism,)
+    alphas = tuple(alpha) if isinstance(alpha, tuple | list) else (alpha,)
+    if len(mechs) != len(alphas):
+        raise ValueError(f"mechanism {mechanism!r} needs {len(mechs)} alpha values, got {alpha!r}")
+    if any(m not in (1, 2, 3) for m in mechs) or len(set(mechs)) != len(mechs):
+        raise ValueError(
+            f"mechanism must be 1, 2, 3 or a tuple of distinct ones, got {mechanism!r}"
+        )
+    if not vbar > 0:
+        raise ValueError(f"vbar must be > 0, got {vbar!r}")
+    nums = dict(vbar=vbar, iaep=iaep, ipep=ipep, c=c, vp=vp)
+    if any(isinstance(v, Fraction) for v in (vbar, *alphas)):
+        # exact mode: every number rational, floats read as the decimals they print as
+        nums = {k: _rational(v) for k, v in nums.items()}
+        alphas = tuple(_rational(v) for v in alphas)
+    else:
+        nums = {k: float(v) for k, v in nums.items()}
+        alphas = tuple(float(v) for v in alphas)
+    zero = alphas[0] * 0
+    a = [zero, zero, zero]
+    for m, al in zip(mechs, alphas, strict=True):
+        a[m - 1] = al
+    return Geometry(nums["vbar"], tuple(a), nums["iaep"], nums["ipep"], nums["c"], nums["vp"])
+
+
+def _rational(v) -> Fraction:
+    return Fraction(str(v)) if isinstance(v, float) else Fraction(v)
+
+
+def _start(start: str) -> bool:
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+    return start == "protraction"
+
+
+@dataclasses.dataclass(frozen=True)
+class Piece:
+    """One linear piece of an iterated map on the open interval (lo, hi) of start positions.
+
+    slope, intercept: the image position ``slope * x + intercept`` after ``cycles`` cycles.
+    protracting: color of the image. sequence: the pieces of IAEP ("s0") and PEP_2 hit in
+    each cycle. onsets: onsets of L2 in the last cycle; onset_time: the first of them, in local
+    time of that cycle, affine in x (None when there is none). chatter: any onset with the PEP
+    above the AEP. status / l: "finite" (Sigma^(l+1) = Sigma^l exactly, phi* reached after l
+    cycles), "limit" (converged to TOL after l cycles without ever being reached: M3),
+    "periodic" (l = period p; q = onsets of L2 in p cycles), "none" (not within the cap).
+    """
+
+    lo: Num
+    hi: Num
+    slope: Num
+    intercept: Num
+    protracting: bool
+    sequence: tuple[tuple[str, ...], ...]
+    onsets: int
+    onset_time: Aff | None
+    chatter: bool
+    status: str
+    l: int  # noqa: E741  (the paper's name)
+    q: int
+    cycles: int
+    phase_l: int = -1
+
+    @property
+    def phase_defined(self) -> bool:
+        """phi* exists: converged (finite or limit), one onset in the repeated cycle, no
+        chatter."""
+        return self.status in ("finite", "limit") and self.onsets == 1 and not self.chatter
+
+
+def _delta(s1, s0, lo, hi) -> float:
+    """max over [lo, hi] of |state1(x) - state0(x)|; inf if the colors differ."""
+    if s1[1] != s0[1]:
+        return math.inf
+    d = s1[0] - s0[0]
+    return float(max(abs(d.at(lo)), abs(d.at(hi))))
+
+
+def _probe(g, segs, x, lo, hi, prot, n, detect, max_events) -> Piece:
+    exact = isinstance(g.vbar, Fraction)
+    orc = Oracle(x, lo, hi, 0.0 if exact else 64 * np.finfo(float).eps)
+    states = [(Aff(x * 0, x * 0 + 1), prot)]
+    seqs: list[tuple[str, ...]] = []
+    onsets_hist: list[int] = []
+    times: list[Aff | None] = []
+    status, n_it, q, out = "none", -1, 0, None
+    prev_delta = math.inf
+    for k in range(n):
+        out = one_cycle(g, segs, states[-1][0], states[-1][1], orc, max_events)
+        seqs.append(out.labels)
+        onsets_hist.append(len(out.onsets))
+        times.append(out.onsets[0].t if len(out.onsets) == 1 else None)
+        new = (out.x, out.prot)
+        delta = _delta(new, states[-1], orc.lo, orc.hi)
+        if delta == 0 or (not exact and delta <= TOL and prev_delta > 1e-9):
+            status, n_it = "finite", k
+            break
+        if detect and delta <= TOL:
+            status, n_it = "limit", k
+            break
+        # a fixed point with a multiplier near -1 returns to within TOL of its state two
+        # cycles back long before one cycle back: only a clear period-1 motion is periodic
+        if detect and delta > 1e-6:
+            for p in range(2, min(8, len(states)) + 1):
+                if _delta(new, states[-p], orc.lo, orc.hi) <= (0 if exact else TOL):
+                    status, n_it, q = "periodic", p, sum(onsets_hist[-p:])
+                    break
+            if status == "periodic":
+                break
+        prev_delta = delta
+        states.append(new)
+    if not detect and status == "none":
+        status, n_it = "finite" if n == 0 else "none", n
+    xs, prot_n = (out.x, out.prot) if out is not None else states[-1]
+    first = out.onsets[0].t if out is not None and out.onsets else None
+    chat = out is not None and any(o.chatter for o in out.onsets)
+    phase_l = -1
+    if status == "finite" and times and times[-1] is not None:
+        phase_l = len(times) - 1
+        while (
+            phase_l > 0
+            and times[phase_l - 1] is not None
+            and (
+                _delta((times[phase_l - 1], 0), (times[-1], 0), orc.lo, orc.hi)
+                <= (0 if exact else TOL)
+            )
+        ):
+            phase_l -= 1
+    return Piece(
+        orc.lo, orc.hi, xs.b, xs.a, prot_n, tuple(seqs),
+        len(out.onsets) if out is not None else 0, first, chat, status, n_it, q, len(seqs),
+        phase_l,
+    )  # fmt: skip
+
+
+def _same(a: Piece, b: Piece) -> bool:
+    def eq(u, v):
+        return u == v or abs(u - v) <= TOL * (1 + abs(u))
+
+    same_t = (a.onset_time is None) == (b.onset_time is None) and (
+        a.onset_time is None
+        or (eq(a.onset_time.a, b.onset_time.a) and eq(a.onset_time.b, b.onset_time.b))
+    )
+    return (
+        a.protracting == b.protracting and a.sequence == b.sequence and a.onsets == b.onsets
+        and a.status == b.status and (a.l == b.l or a.status == "limit")
+        and a.phase_l == b.phase_l
+        and a.chatter == b.chatter
+        and eq(a.slope, b.slope) and eq(a.intercept, b.intercept) and same_t
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=256)
+def _walk(g: Geometry, prot: bool, n: int, detect: bool, max_events: int, max_pieces: int):
+    """All pieces of the ``n``-cycle propagation of start color ``prot`` over [IPEP, IAEP]."""
+    segs = g.segments()
+    exact = isinstance(g.vbar, Fraction)
+    lo, hi = min(g.ipep, g.iaep), max(g.ipep, g.iaep)
+    pieces: list[Piece] = []
+    x = lo
+    while x < hi:
+        if len(pieces) >= max_pieces:
+            pieces.append(Piece(x, hi, math.nan, math.nan, False, (), 0, None, False,
+                                "none", -1, 0, 0))  # fmt: skip
+            break
+        pc = _probe(g, segs, x, lo, hi, prot, n, detect, max_events)
+        nxt = pc.hi if pc.hi > x else math.nextafter(float(x), math.inf)
+        pc = dataclasses.replace(pc, lo=x, hi=nxt)
+        if pieces and not exact and nxt - x < MICRO:
+            # a float artefact: two roots of one breakpoint an ulp apart; in exact arithmetic
+            # this interval is a single point, so it carries no measure and no piece
+            pieces[-1] = dataclasses.replace(pieces[-1], hi=nxt)
+            x = nxt
+            continue
+        if pieces and _same(pieces[-1], pc):
+            # limit pieces differ only in their iterations to TOL: keep the largest
+            prev = pieces.pop()
+            pc = dataclasses.replace(pc, lo=prev.lo, l=max(pc.l, prev.l))
+        pieces.append(pc)
+        x = nxt
+    return tuple(pieces)
+
+
+class PiecewiseMap:
+    """A colored piecewise-linear map of start positions (Sigma^n, Sigma*, ...).
+
+    pieces: tuple of ``Piece`` in increasing x, covering [IPEP, IAEP].
+    """
+
+    def __init__(self, pieces, g: Geometry, start: str, n: int | None):
+        self.pieces, self.geometry, self.start, self.n = pieces, g, start, n
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """(pieces + 1,) float: the ends of the pieces, IPEP first and IAEP last."""
+        return np.array([float(p.lo) for p in self.pieces] + [float(self.pieces[-1].hi)])
+
+    @property
+    def slopes(self) -> np.ndarray:
+        return np.array([float(p.slope) for p in self.pieces])
+
+    @property
+    def intercepts(self) -> np.ndarray:
+        return np.array([float(p.intercept) for p in self.pieces])
+
+    @property
+    def colors(self) -> np.ndarray:
+        """(pieces,) bool: True where the image is protracting (gray)."""
+        return np.array([p.protracting for p in self.pieces])
+
+    @property
+    def sequences(self) -> list[tuple[tuple[str, ...], ...]]:
+        return [p.sequence for p in self.pieces]
+
+    def index(self, x) -> np.ndarray:
+        """Piece index of every x (right-continuous), -1 outside [IPEP, IAEP]."""
+        x = np.asarray(x, float)
+        edges = self.breakpoints
+        i = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(self.pieces) - 1)
+        return np.where((x >= edges[0]) & (x <= edges[-1]), i, -1)
+
+    def _field(self, x, get: Callable[[Piece, np.ndarray], np.ndarray], fill):
+        x = np.asarray(x, float)
+        idx = self.index(x)
+        out = np.full(x.shape, fill, dtype=np.asarray(fill).dtype)
+        for i, p in enumerate(self.pieces):
+            sel = idx == i
+            if np.any(sel):
+                out[sel] = get(p, x[sel])
+        return out
+
+    def __call__(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """(x1, protracting): image position and color, float and bool arrays like x."""
+        x1 = self._field(x, lambda p, v: float(p.slope) * v + float(p.intercept), np.nan)
+        col = self._field(x, lambda p, v: p.protracting, False)
+        return x1, col
+
+    def __len__(self) -> int:
+        return len(self.pieces)
+
+    def __repr__(self) -> str:
+        return f"PiecewiseMap({self.start}, n={self.n}, {len(self.pieces)} pieces)"
+
+
+def iterate(mechanism, vbar, alpha, start: str, n: int, *, max_events: int = 64,
+            max_pieces: int = 4096, **geom) -> PiecewiseMap:  # fmt: skip
+    """Sigma^n (the state of L2 after n cycles of L1) for start color ``start``; colors of
+    the intermediate cycles are interleaved exactly as in sect. 3 (each cycle applies Sigma_p
+    or Sigma_r according to the color reached). Geometry keywords: iaep, ipep, c, vp."""
+    g = geometry(mechanism, vbar, alpha, **geom)
+    return PiecewiseMap(_walk(g, _start(start), n, False, max_events, max_pieces), g, start, n)
+
+
+def first_return(mechanism, vbar, alpha, start: str, **kw) -> PiecewiseMap:
+    """The first return map Sigma_p (start = "protraction") or Sigma_r (sect. 3)."""
+    return iterate(mechanism, vbar, alpha, start, 1, **kw)
+
+
+class Asymptotic(PiecewiseMap):
+    """Sigma* with a status per start position (``Piece.status``): the image is the state
+    after ``l`` cycles (finite), its limit to TOL (limit) or the state after the cycles run
+    (periodic / none)."""
+
+    def status(self, x) -> np.ndarray:
+        """(x.shape) str: "finite", "limit", "periodic" or "none"."""
+        return self._field(x, lambda p, v: p.status, np.array("none", dtype="<U8"))
+
+    def iterations(self, x) -> np.ndarray:
+        """Smallest l with Sigma^(l+1)(x) = Sigma^l(x); -1 where it is not reached."""
+        return self._field(x, lambda p, v: p.l if p.status == "finite" else -1, -1)
+
+    def period(self, x) -> np.ndarray:
+        """(p, q): period in L1 cycles and L2 onsets per period where periodic, else (0, 0)."""
+        per = self._field(x, lambda p, v: p.l if p.status == "periodic" else 0, 0)
+        q = self._field(x, lambda p, v: p.q if p.status == "periodic" else 0, 0)
+        return per, q
+
+    def phi_star(self, x) -> np.ndarray:
+        """Asymptotic relative phase phi* in [0, 1): the onset of L2 in the repeated cycle
+        over T1; NaN where that cycle has no onset or several, chatter, or no convergence."""
+        T1 = float(self.geometry.T1)
+
+        def get(p, v):
+            if not p.phase_defined:
+                return np.nan
+            return np.mod((float(p.onset_time.a) + float(p.onset_time.b) * v) / T1, 1.0)
+
+        return self._field(x, get, np.nan)
+
+    def density(self) -> Density:
+        """p(phi*) of this Sigma* (``theory.density``)."""
+        g = self.geometry
+        D, T1 = float(g.D), float(g.T1)
+        cont, atoms, undefined = [], [], 0.0
+        for p in self.pieces:
+            lo, hi = float(p.lo), float(p.hi)
+            m = (hi - lo) / D
+            if not p.phase_defined:
+                undefined += m
+                continue
+            # interior onsets lie in [0, T1); an end of the piece may sit on T1 itself, so
+            # the ends are clipped to [0, 1], not wrapped (a wrap would flip the interval)
+            f0, f1 = np.clip([float(p.onset_time.at(v)) / T1 for v in (p.lo, p.hi)], 0.0, 1.0)
+            if abs(f1 - f0) <= TOL:
+                atoms.append((0.5 * (f0 + f1), m))
+            else:
+                cont.append((min(f0, f1), max(f0, f1), m))
+        return Density(np.array(cont).reshape(-1, 3), _join_atoms(atoms), undefined)
+
+
+def asymptotic(mechanism, vbar, alpha, start: str, *, n_max: int = 400, max_events: int = 64,
+               max_pieces: int = 4096, **geom) -> Asymptotic:  # fmt: skip
+    """Iterate until every piece is fixed (finite), converged to TOL (limit), periodic (period
+    <= 8) or ``n_max`` cycles have run."""
+    g = geometry(mechanism, vbar, alpha, **geom)
+    pieces = _walk(g, _start(start), n_max, True, max_events, max_pieces)
+    return Asymptotic(pieces, g, start, None)
+
+
+def iterations(mechanism, vbar, alpha, start: str, **kw) -> Callable[[np.ndarray], np.ndarray]:
+    """x -> smallest n with Sigma^(n+1)(x) = Sigma^n(x) (-1 where none is found)."""
+    return asymptotic(mechanism, vbar, alpha, start, **kw).iterations
+
+
+def phi_star(mechanism, vbar, alpha, start: str, **kw) -> Callable[[np.ndarray], np.ndarray]:
+    """x -> asymptotic relative phase phi*(x) in [0, 1), NaN where undefined (eq. 10)."""
+    return asymptotic(mechanism, vbar, alpha, start, **kw).phi_star
+
+
+@dataclasses.dataclass(frozen=True)
+class Density:
+    """Theoretical p(phi*) for start positions uniform on [IPEP, IAEP] (eq. 11's general form).
+
+    continuous: (k, 3) float rows (phi_lo, phi_hi, mass): mass spread uniformly over
+        [phi_lo, phi_hi], i.e. height ``mass / (phi_hi - phi_lo) = (1/D) |dx/dphi|`` there.
+    atoms: (m, 2) float rows (phi, mass): point masses, from pieces on which phi* is constant
+        (a whole interval of start positions focused onto one phase).
+    undefined: mass of start positions whose phi* is undefined (NaN).
+    Masses are fractions of D and sum to 1 with ``undefined``.
+    """
+
+    continuous: np.ndarray
+    atoms: np.ndarray
+    undefined: float
+
+    def pdf(self, phi) -> np.ndarray:
+        """The continuous part's density at ``phi`` (atoms excluded), per unit phase."""
+        phi = np.asarray(phi, float)
+        out = np.zeros(phi.shape)
+        for lo, hi, m in self.continuous:
+            out += np.where((phi >= lo) & (phi < hi), m / (hi - lo), 0.0)
+        return out
+
+    def binned(self, bin_width: float) -> np.ndarray:
+        """Density per bin (edges ``reduce.bin_edges``), normalised like a sweep's: ``sum *
+        bin_width = 1`` over the defined mass (all zeros when nothing is defined)."""
+        from legjax.cube.reduce import bin_edges
+
+        edges = bin_edges(bin_width)
+        mass = np.zeros(len(edges) - 1)
+        for lo, hi, m in self.continuous:
+            cover = np.clip(np.minimum(edges[1:], hi) - np.maximum(edges[:-1], lo), 0, None)
+            mass += m * cover / (hi - lo)
+        for phi, m in self.atoms:
+            i = min(int(np.searchsorted(edges, phi, side="right")) - 1, len(mass) - 1)
+            mass[i] += m
+        total = mass.sum()
+        return mass / (total * bin_width) if total > 0 else mass
+
+
+def density(mechanism, vbar, alpha, start: str, **kw) -> Density:
+    """p(phi*) by the change of variables (1/D) sum |dx_i/dphi_i| over the pieces of phi*,
+    exact per piece; pieces with constant phi* become atoms (``Density``)."""
+    return asymptotic(mechanism, vbar, alpha, start, **kw).density()
+
+
+def _join_atoms(atoms) -> np.ndarray:
+    """One atom per distinct phase (within 1e-9): the pieces of one focusing interval often
+    differ only in their sequences of intersections."""
+    out: list[list[float]] = []
+    for phi, m in sorted(atoms):
+        if out and phi - out[-1][0] <= 1e-9:
+            w = out[-1][1] + m
+            out[-1] = [(out[-1][0] * out[-1][1] + phi * m) / w if w > 0 else phi, w]
+        else:
+            out.append([phi, m])
+    return np.array(out).reshape(-1, 2)
+
+
+def classify(left: float, right: float) -> str:
+    """Stability of a fixed point from its one-sided multipliers (slopes of the map on each
+    side): "stable" (both |m| < 1), "unstable" (both > 1, or neutral on one side and repelling
+    on the other), "neutral" (both 1), "half-stable" (attracting on one side only)."""
+    m = sorted((abs(left), abs(right)))
+    one = [abs(v - 1) <= 1e-9 for v in m]
+    if all(one):
+        return "neutral"
+    if m[1] < 1 and not one[1]:
+        return "stable"
+    if m[0] > 1 and not one[0]:
+        return "unstable"
+    if m[0] < 1 and not one[0]:
+        return "half-stable"
+    return "unstable"
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedSet:
+    """A fixed point (lo == hi) or a continuum [lo, hi] of fixed points of Sigma^period in
+    color ``protracting``, with the one-sided multipliers at its ends and a classification.
+
+    A continuum is neutral inside; ``edges`` classifies each of its end points, which is where
+    M3's half-stable edge (sect. 5) shows up: multiplier 1 on the side of the continuum and the
+    slope of the neighbouring piece on the other side (None when the map jumps there).
+    """
+
+    lo: float
+    hi: float
+    protracting: bool
+    period: int
+    left: float | None
+    right: float | None
+    classification: str
+    edges: tuple[tuple[float, str], ...]
+
+
+def fixed_points(mechanism, vbar, alpha, *, period: int = 1, **kw) -> list[FixedSet]:
+    """Fixed sets of Sigma^period over both colors (period 1: fixed points of Sigma; period p:
+    points of p-cycles, including those of lower periods dividing p)."""
+    out: list[FixedSet] = []
+    for start in STARTS:
+        m = iterate(mechanism, vbar, alpha, start, period, **kw)
+        prot = start == "protraction"
+        ps = m.pieces
+        for i, p in enumerate(ps):
+            if p.protracting != prot or not math.isfinite(float(p.slope)):
+                continue
+            s, b, lo, hi = float(p.slope), float(p.intercept), float(p.lo), float(p.hi)
+            if abs(s - 1) <= 1e-12 and abs(b) <= 1e-12 * (1 + abs(lo)):
+                out.append(_continuum(ps, i, prot, period))
+            elif s != 1:
+                xs = b / (1 - s)
+                if lo - 1e-12 <= xs <= hi + 1e-12:
+                    left = _side(ps, i, xs, -1) if abs(xs - lo) <= 1e-12 else s
+                    right = _side(ps, i, xs, +1) if abs(xs - hi) <= 1e-12 else s
+                    sides = [v for v in (left, right) if v is not None]
+                    out.append(FixedSet(xs, xs, prot, period, left, right,
+                                        classify(*(sides * 2)[:2]), ()))  # fmt: skip
+    merged = _merge(out)
+    edges = [(e[0], s.protracting) for s in merged if s.lo < s.hi for e in s.edges]
+    # an isolated fixed point at the end of a continuum is that continuum's edge
+    return [s for s in merged if s.lo < s.hi or not any(
+        abs(s.lo - x) <= 1e-9 and s.protracting == c for x, c in edges)]  # fmt: skip
+
+
+def _side(ps, i, x, step) -> float | None:
+    """Slope of the neighbouring piece if the map is continuous at x (same color, same value),
+    else None (a jump: no multiplier on that side)."""
+    j = i + step
+    if not 0 <= j < len(ps):
+        return None
+    p, q = ps[i], ps[j]
+    vp = float(p.slope) * x + float(p.intercept)
+    vq = float(q.slope) * x + float(q.intercept)
+    if p.protracting != q.protracting or abs(vp - vq) > 1e-9:
+        return None
+    return float(q.slope)
+
+
+def _continuum(ps, i, prot, period) -> FixedSet:
+    p = ps[i]
+    lo, hi = float(p.lo), float(p.hi)
+    edges = []
+    for x, step in ((lo, -1), (hi, +1)):
+        other = _side(ps, i, x, step)
+        edges.append((x, "neutral" if other is None else classify(1.0, other)))
+    return FixedSet(lo, hi, prot, period, 1.0, 1.0, "neutral", tuple(edges))
+
+
+def _merge(sets: list[FixedSet]) -> list[FixedSet]:
+    """Join adjacent continua of one color (pieces split by a change of sequence only)."""
+    out: list[FixedSet] = []
+    for s in sets:
+        if (
+            out
+            and s.classification == out[-1].classification == "neutral"
+            and (s.protracting == out[-1].protracting and abs(s.lo - out[-1].hi) <= 1e-12)
+        ):
+            out[-1] = dataclasses.replace(out[-1], hi=s.hi, edges=(out[-1].edges[0], s.edges[1]))
+        else:
+            out.append(s)
+    return out
+
+
+def trajectory(mechanism, vbar, alpha, start: str, x0: float, cycles: int = 2, *,
+               max_events: int = 64, **geom) -> dict[str, np.ndarray]:  # fmt: skip
+    """Path of L2 from ``(x0, start)`` over ``cycles`` sender cycles, for Fig. 3A.
+
+    Returns {"t": (k,), "x": (k,)} the corners of L2's piecewise-linear path (time from the
+    first onset of L1, config time units), and {"pep_t", "pep"}: PEP_2(t) as a polyline with
+    its vertical jumps; onsets as {"onset_t"}.
+    """
+    g = geometry(mechanism, vbar, alpha, **geom)
+    segs = g.segments()
+    x, prot = Aff(float(x0), 0.0), _start(start)
+    ts, xs, on = [], [], []
+    T1 = float(g.T1)
+    for k in range(cycles):
+        orc = Oracle(float(x0), -math.inf, math.inf, 64 * np.finfo(float).eps)
+        out = one_cycle(g, segs, x, prot, orc, max_events)
+        for t, v in out.path:
+            ts.append(k * T1 + float(t.a))
+            xs.append(float(v.a))
+        on += [k * T1 + float(o.t.a) for o in out.onsets]
+        x, prot = out.x, out.prot
+    pt, pv = [], []
+    for k in range(cycles):
+        for sg in segs:
+            pt += [k * T1 + float(sg.ts), k * T1 + float(sg.te)]
+            pv += [float(sg.p0), float(sg.p0 + sg.slope * (sg.te - sg.ts))]
+    return {"t": np.array(ts), "x": np.array(xs), "onset_t": np.array(on),
+            "pep_t": np.array(pt), "pep": np.array(pv)}  # fmt: skip

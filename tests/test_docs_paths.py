@@ -18,8 +18,8 @@ NOT_PYTHON = {"legjax.toml", "legjax.nc", "legjax.zarr"}  # file names in prose
 
 
 def _texts() -> dict[str, str]:
-    out = {str(p.relative_to(ROOT)): p.read_text() for p in [ROOT / "README.md",
-                                                             *sorted((ROOT / "docs").glob("*.md"))]}  # fmt: skip
+    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    out = {str(p.relative_to(ROOT)): p.read_text() for p in docs}
     for nb in sorted((ROOT / "experiments").glob("*.ipynb")):
         cells = json.loads(nb.read_text())["cells"]
         out[str(nb.relative_to(ROOT))] = "\n".join("".join(c["source"]) for c in cells)
@@ -52,7 +52,8 @@ def _names() -> list[tuple[str, str]]:
 def test_the_docs_show_module_paths():
     """Guards the test below against passing vacuously (a regex that finds nothing)."""
     names = {n for _, n in _names()}
-    assert {"legjax.theory", "legjax.open_cube", "legjax.cube.compare", "legjax.theory.cube"} <= names
+    shown = {"legjax.theory", "legjax.open_cube", "legjax.cube.compare", "legjax.theory.cube"}
+    assert shown <= names
 
 
 @pytest.mark.parametrize(("where", "dotted"), _names())

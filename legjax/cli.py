@@ -146,7 +146,7 @@ def _theory(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    legjax.write_cube(ds, out)
+    legjax.write_cube(ds, out, argv=args.command_line)
     print(f"wrote {out}: {ds.sizes['vbar'] * ds.sizes['alpha'] * ds.sizes['start']} slices "
           f"in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     return 0
@@ -165,7 +165,7 @@ def _chart(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    write_cube(ds, out)
+    write_cube(ds, out, argv=args.command_line)
     n = ds.sizes["vbar"] * ds.sizes["alpha"]
     print(f"wrote {out}: {n} points, {ds.sizes['region']} regions (signatures) in "
           f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
@@ -227,7 +227,7 @@ def _sweep(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    legjax.write_cube(ds, out)
+    legjax.write_cube(ds, out, argv=args.command_line)
     if not args.keep_chunks:
         store.remove()
     wall = time.perf_counter() - t0
@@ -354,6 +354,7 @@ def _gait(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    args.command_line = ["legjax", *(sys.argv[1:] if argv is None else argv)]  # for history
     try:
         from legjax.config import ConfigError
         from legjax.cube.io import CubeError

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from legjax.cube import reduce
+from legjax.cube import cf, reduce
 
 ENGINE = "h5netcdf"
 
@@ -216,15 +216,19 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
     return ds
 
 
-def write_cube(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+def write_cube(ds: xr.Dataset, path: str | os.PathLike, *, argv: list[str] | None = None) -> Path:
     """Write ``ds`` to ``path`` atomically: a temporary file in the same directory, renamed
-    over ``path`` only once complete, so an interrupted write never leaves a partial cube."""
+    over ``path`` only once complete, so an interrupted write never leaves a partial cube.
+
+    The file gets the CF-1.11 metadata of ``legjax.cube.cf`` and a ``history`` line naming
+    ``argv`` (default ``sys.argv``: the command that made it)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
-        ds.to_netcdf(tmp, engine=ENGINE, invalid_netcdf=False)
+        ds = cf.annotate(ds, argv)
+        ds.to_netcdf(tmp, engine=ENGINE, invalid_netcdf=False, encoding=cf.encoding(ds))
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

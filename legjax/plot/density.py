@@ -143,7 +143,10 @@ def plot_cube(ds, out: str | Path, *, vmax_quantile: float = 0.99) -> Path:
             ax = axes[i, j]
             density_panel(ax, ds, s, a, vmax_quantile=vmax_quantile)
             ax.set_title(rf"M{mech}, $\alpha_{mech}$ = {a:g}, {s} starts", fontsize=9)
-    meta = f"{ds.attrs.get('method', '')}, dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs"
+    if "ic" in ds.sizes:
+        meta = f"{ds.attrs.get('method', '')}, dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs"
+    else:  # a theory cube: exact densities, no runs
+        meta = ds.attrs.get("method", "theory")
     fig.suptitle(f"p($\\phi^*$) ({meta})", fontsize=10)
     return _save(fig, out)
 

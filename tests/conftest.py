@@ -34,3 +34,26 @@ def small_cfg(**sections):
 def pair_runs():
     """(state, params, shape) of a small M1 grid."""
     return simulate.pair_grid(small_cfg())
+
+
+def drift_free_speeds(k, *, dt=0.01, n_transient=5000, n_window=10000, dtypes=("float64",),
+                      lo=0.3, hi=1.0, seed=13):  # fmt: skip
+    """``k`` speeds in [lo, hi] at which criterion (D3) of ``legjax.cube.drift`` rules out Euler
+    drift for any density: the sender's phase advance S (D2) stays below a quarter bin in every
+    float type of ``dtypes``, so W1(p*, p*(. - S)) <= |S| < BIN / 4. Half are whole-step speeds
+    (``D / (vbar v_p dt)`` a whole number, drawn at random), half uniform draws: the criterion,
+    not avoiding whole steps, is what makes them safe. Sorted, deterministic for a seed."""
+    from legjax.cube import drift
+
+    rng = np.random.default_rng(seed)
+    n_lo, n_hi = int(np.ceil(2 / (hi * dt))), int(np.floor(2 / (lo * dt)))
+    whole = 2 / (dt * rng.permutation(np.arange(n_lo, n_hi + 1))[: 4 * k])
+    uniform = rng.uniform(lo, hi, 4 * k)
+    ok = np.ones(4 * k, bool), np.ones(4 * k, bool)
+    for dtype in dtypes:
+        for m, cand in zip(ok, (whole, uniform), strict=True):
+            s = drift.sender_advance(cand, dt, n_transient, n_window, dtype=dtype).shift
+            m &= np.abs(s) < BIN / 4
+    picks = [*whole[ok[0]][: k - k // 2], *uniform[ok[1]][: k // 2]]
+    assert len(picks) == k, "too few drift-free candidates"
+    return sorted(float(v) for v in picks)

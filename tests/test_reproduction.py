@@ -9,6 +9,7 @@ from fractions import Fraction as F
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import drift_free_speeds
 
 import legjax
 from legjax import config, theory
@@ -252,15 +253,17 @@ def test_fig6_theory_blank_below_quarter():
             assert theory.density(3, v, 0.5, s).undefined == pytest.approx(0.0, abs=1e-12)
 
 
-OFF_EDGE = [0.43, 0.67, 0.91]  # D/(vbar v_p dt) not a whole number at dt = 0.01
-
-
 @pytest.mark.parametrize("name", ["fig4b", "fig4c", "fig5", "fig6"])
-def test_paper_configs_euler_matches_theory_off_knife_edges(name):
+def test_paper_configs_euler_matches_theory_where_no_drift_is_predicted(name):
     """B1/C1 against B2/C2 with the shipped configs (paper protocol, dt = 0.01) on three speeds
-    off the knife edges and 80 starts: circular W1 below one bin in every slice."""
+    where the drift criterion rules drift out (``conftest.drift_free_speeds``, whole-step
+    speeds among them) and 80 starts: circular W1 below one bin in every slice. Catches an
+    Euler density that leaves the theory where the sender does not land on its thresholds."""
+    base = config.load(CONFIGS / f"{name}.toml")
+    speeds = drift_free_speeds(3, dt=base.dt, n_transient=base.n_transient,
+                               n_window=base.n_window)  # fmt: skip
     cfg = config.load(CONFIGS / f"{name}.toml",
-                      [f"sweep.vbar={OFF_EDGE}", "sweep.ic.num=80"])  # fmt: skip
+                      [f"sweep.vbar={speeds}", "sweep.ic.num=80"])  # fmt: skip
     d = compare.distances(run_theory(cfg), legjax.run_sweep(cfg))
     w = d["w1"].values
     assert np.all(np.isfinite(w)) and float(np.max(w)) < 0.0075, w

@@ -1,20 +1,22 @@
 """float32 against float64: single-precision rounding moves a few switches by one step.
 
-The comparison uses dt = 0.0093, not the paper's 0.01. With dt = 0.01, v_p = 1 and D = 2 the
-sender lands *exactly* on IAEP after 200 steps (and every leg started on that lattice does), so
-whether it switches at step 200 or 201 is decided by the rounding of the accumulated sum: the
-two precisions then take different Euler periods, and the neutrally stable phase drifts apart
-(measured: only 42 % (M1), 43 % (M2), 82 % (M3) of runs agree within a bin at dt = 0.01, versus
-100 %, 100 %, 99.5 % at dt = 0.0093). See docs/numerics.md.
+At the paper's dt = 0.01 (v_p = 1, D = 2) the sender starts on the step lattice, and where it
+keeps landing exactly on its thresholds the rounding of the running sum decides the landings,
+differently in each precision; its Euler period then differs between the precisions and the
+neutrally stable phase drifts apart (docs/numerics.md, "Euler drift"). The speeds are therefore
+those where the drift criterion (``legjax.cube.drift``) rules out landings in both precisions
+(``conftest.drift_free_speeds``); there the two must agree within a bin for 99 % of the runs.
+Catches a float32 path that rounds a step size, a threshold or the phase statistics wrongly.
 """
 
 import numpy as np
-from conftest import BIN, small_cfg
+from conftest import BIN, drift_free_speeds, small_cfg
 
 from legjax.cube import reduce
 from legjax.engine import simulate
 
-DT = 0.0093  # incommensurate with D / v_p (215.05 steps): no switch sits on a knife edge
+DT = 0.01  # the paper's step
+SPEEDS = drift_free_speeds(8, dtypes=("float64", "float32"))
 
 
 def test_float32_matches_float64_within_a_bin_for_99_percent_of_runs():
@@ -24,9 +26,8 @@ def test_float32_matches_float64_within_a_bin_for_99_percent_of_runs():
         for dtype in ("float64", "float32"):
             cfg = small_cfg(
                 network={"mechanism": mechanism},
-                sweep={"vbar": {"start": 0.3, "stop": 1.0, "num": 8}, "alpha": [alpha],
-                       "ic": {"num": 25}},
-                integrate={"dtype": dtype, "dt": DT, "transient": 5376 * DT, "window": 10752 * DT},
+                sweep={"vbar": SPEEDS, "alpha": [alpha], "ic": {"num": 25}},
+                integrate={"dtype": dtype, "dt": DT, "transient": 50.0, "window": 100.0},
             )  # fmt: skip
             state, params, _ = simulate.pair_grid(cfg)
             assert state.x.dtype == np.dtype(dtype)

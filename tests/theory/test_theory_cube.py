@@ -3,16 +3,16 @@ config (small grids, all three mechanisms) with ``legjax.cube.compare``."""
 
 import numpy as np
 import pytest
+from conftest import drift_free_speeds
 
 import legjax
 from legjax import cli, config
 from legjax.cube import compare
 from legjax.theory.cube import run_theory
 
-# Off the knife edges: where D/(vbar v_p dt) is a whole number of steps (vbar = 0.5, 0.8, 1 at
-# dt = 0.01) Euler's periods differ by about one step per cycle between runs, and the neutral
-# stability lets that drift accumulate (docs/theory.md, "Euler against theory").
-GRID = {"vbar": [0.43, 0.67, 0.91], "ic": {"num": 80, "start": ["retraction", "protraction"]}}
+# Speeds where the sender never lands on its thresholds (criterion (D3), legjax.cube.drift):
+# where it does (vbar = 0.5, 0.8, 1 at dt = 0.01) Euler drifts (docs/numerics.md, "Euler drift").
+GRID = {"vbar": drift_free_speeds(3), "ic": {"num": 80, "start": ["retraction", "protraction"]}}
 
 
 @pytest.mark.parametrize("mech,alpha", [(1, -0.6), (2, 0.25), (3, 0.5)])

@@ -37,12 +37,14 @@ def pair_runs():
 
 
 def drift_free_speeds(k, *, dt=0.01, n_transient=5000, n_window=10000, dtypes=("float64",),
-                      lo=0.3, hi=1.0, seed=13):  # fmt: skip
+                      lo=0.4, hi=1.0, seed=13):  # fmt: skip
     """``k`` speeds in [lo, hi] at which criterion (D3) of ``legjax.cube.drift`` rules out Euler
     drift for any density: the sender's phase advance S (D2) stays below a quarter bin in every
     float type of ``dtypes``, so W1(p*, p*(. - S)) <= |S| < BIN / 4. Half are whole-step speeds
     (``D / (vbar v_p dt)`` a whole number, drawn at random), half uniform draws: the criterion,
-    not avoiding whole steps, is what makes them safe. Sorted, deterministic for a seed."""
+    not avoiding whole steps, is what makes them safe. Sorted, deterministic for a seed. ``lo``
+    stays clear of M3's region I/II boundary vbar = alpha3 / 2 = 0.25, where convergence is
+    slow enough to leave a 50 s transient unsettled (docs/m3.md), which is not Euler drift."""
     from legjax.cube import drift
 
     rng = np.random.default_rng(seed)

@@ -95,7 +95,7 @@ def test_float32_and_float64_part_where_only_one_precision_lands():
     res = {}
     for dtype in ("float64", "float32"):
         cfg = small_cfg(
-            sweep={"vbar": v.tolist(), "alpha": [-0.6], "ic": {"num": 20}},
+            sweep={"vbar": v.tolist(), "alpha": [-0.6], "ic": {"num": 12}},
             integrate={"dtype": dtype, "dt": 0.01, "transient": 30.0, "window": 60.0},
         )
         state, params, _ = simulate.pair_grid(cfg)

@@ -62,9 +62,10 @@ def test_criterion_predicts_which_speeds_drift_on_a_cheap_subset():
     theory in rationals > one bin = "drifts") on 12 speeds: every speed of a seeded sample of
     300 whole-step speeds (200/vbar = N) and 50 uniform ones whose sender phase advance |S|
     exceeds a quarter bin (the only ones that can drift: W1(p*, p*(. - S)) <= |S|), up to 8,
-    and 4 of the others. Catches a criterion that calls a drifting speed safe or a safe one
-    drifting, and a shift that is not the drift's size (measured within 0.006 above it: the
-    O(dt) bias of every switch)."""
+    and 4 of the others. Every certain prediction must hold (where the O(dt) bias cannot flip
+    it). Catches a criterion that calls a drifting speed safe or a safe one drifting, and a
+    shift that is not the drift's size (the measured W1 lies above W1(p*, p*(. - S)) by the
+    bias only)."""
     rng = np.random.default_rng(2026)
     cand = np.concatenate([200 / rng.choice(np.arange(200, 2001), 300, replace=False),
                            rng.uniform(0.1, 1, 50)])  # fmt: skip
@@ -77,9 +78,11 @@ def test_criterion_predicts_which_speeds_drift_on_a_cheap_subset():
     pred = drift.predict_drift(v, dens, dt=cfg.dt, n_transient=cfg.n_transient,
                                n_window=cfg.n_window, bin_width=cfg.bin_width)  # fmt: skip
     w1 = compare.circular_w1(legjax.run_sweep(cfg)["density"].values[0, 0], dens, BIN)
-    assert pred.drifts.any() and not pred.drifts.all()
-    np.testing.assert_array_equal(pred.drifts, w1 > BIN, err_msg=f"{v} {w1} {pred.w1}")
-    assert np.all(w1 >= pred.w1 - 0.001) and np.all(w1 <= pred.w1 + 0.006), (w1, pred.w1)
+    sure = pred.certain
+    assert (pred.drifts & sure).any() and (~pred.drifts & sure).any()
+    np.testing.assert_array_equal(pred.drifts[sure], w1[sure] > BIN, err_msg=f"{v} {w1}")
+    # the O(dt) bias (< 1/201) plus the finite window's distance of the exact engine (< 0.002)
+    assert np.all(w1 >= pred.w1 - 0.001) and np.all(w1 <= pred.w1 + 1 / 201 + 0.002), w1
 
 
 def test_float32_and_float64_part_where_only_one_precision_lands():

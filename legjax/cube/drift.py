@@ -28,18 +28,19 @@ circular mean over its window cycles, so the whole density moves by the window m
     S = mean over window cycles k of Delta_k                                        (D2)
 
 and the Euler density lies ``W1(p*, p*(. - S)) <= |S|`` from the theory's ``p*``, plus the
-O(dt) bias of every switch: a receiver's onset is recorded up to one step late against the
-sender's, ``0 <= b < 1/(n + 1)`` cycles, half that on average over its starts (measured: the
-median per-run Euler-minus-exact phase at speeds without landings is 0.0025 = 1/(2 (n + 1))
-at dt = 0.01). The prediction, with ``w = W1(p*, p*(. - S))`` and the drift threshold
-``theta`` (one bin, 0.0075):
+O(dt) bias of every switch: a receiver's onset is recorded up to about one step late against
+the sender's, ``0 <= b <~ 1/(n + 1)`` cycles, half that on average over its starts (measured
+at dt = 0.01: the median per-run Euler-minus-exact phase at speeds without landings is 0.0025
+= 1/(2 (n + 1)); the measured W1 exceeds ``w`` by 0.0003-0.0052 on 2051 speeds, the finite
+window's exact-vs-theory distance, up to 0.0017, included). The prediction, with
+``w = W1(p*, p*(. - S))`` and the drift threshold ``theta`` (one bin, 0.0075):
 
     drifts      iff  w + 1/(2 (n + 1)) > theta                                      (D3)
-    certain     iff  w > theta  or  w + 1/(n + 1) <= theta   (the bias cannot decide)
+    certain     iff  w > theta  or  w + 1/(n + 1) <= theta   (outside the bias band)
 
 ``sender_advance`` computes (D1)-(D2) from the sender alone (one uncoupled leg, the numpy
 baseline's float arithmetic: the rounding decides the landings, so no closed form in vbar can);
-``predict_drift`` applies (D3) to a density. Checked against the measured W1 on 280 speeds
+``predict_drift`` applies (D3) to a density. Checked against the measured W1 on 2051 speeds
 (``python experiments/euler_drift.py``; ``tests/test_euler_drift.py``).
 """
 

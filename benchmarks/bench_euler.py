@@ -99,24 +99,22 @@ def jax_case(cfg: config.Config) -> Case:
 
 
 def numpy_case(cfg: config.Config) -> Case:
-    state, params, _ = simulate.pair_grid(cfg)
+    # The baseline builds its own inputs from the config's numbers (not simulate.pair_grid).
+    inputs = reference.pair_grid_inputs(cfg.starts, cfg.alpha, cfg.vbar, cfg.x0, cfg.mechanism,
+                                        cfg.vp, cfg.dt, ipep=cfg.ipep)  # fmt: skip
 
     def call() -> dict[str, np.ndarray]:
         return reference.run(
-            state.x,
-            state.prot,
-            params.dxp,
-            params.dxr,
-            params.alpha,
-            iaep=params.iaep,
-            ipep=params.ipep,
-            c=params.c,
+            **inputs,
+            iaep=cfg.iaep,
+            ipep=cfg.ipep,
+            c=cfg.c,
             n_transient=cfg.n_transient,
             n_window=cfg.n_window,
             dtype=cfg.dtype,
         )
 
-    return Case(cfg, state.x.shape[0], state.x.shape[1], call)
+    return Case(cfg, inputs["x0"].shape[0], inputs["x0"].shape[1], call)
 
 
 @dataclass

@@ -101,31 +101,28 @@ def jax_case(cfg: config.Config) -> Case:
 
 
 def numpy_case(cfg: config.Config) -> Case:
-    state, params, _ = simulate.network_grid(cfg)
-    alpha = np.asarray(params.alpha)
-    # The baseline knows the paper's three PEP channels only (M1, M2, M3); the hexapod preset
-    # uses no other (no M4 targeting, no M2 "duration" timer), so nothing is dropped.
-    if np.any(alpha[:, 3:] != 0) or params.durations:
-        raise ValueError("the numpy baseline covers channels M1..M3 only")
-    alpha3 = np.ascontiguousarray(alpha[:, :3])
+    # The baseline builds its own inputs from the coupling entries (reference.network_inputs,
+    # not simulate.network_grid); it knows the paper's three PEP channels only (M1, M2, M3),
+    # which is all the hexapod preset uses (it raises on M4 targeting or the M2 timer).
+    net = cfg.network
+    inputs = reference.network_inputs(
+        net.legs, [c.to_dict() for c in net.couplings], cfg.vbar, cfg.alpha, n_ic=net.n_ic,
+        seed=net.seed, reference=net.reference, scaled=net.scaled, vp=cfg.vp, dt=cfg.dt,
+        iaep=cfg.iaep, ipep=cfg.ipep,
+    )  # fmt: skip
 
     def call() -> dict[str, np.ndarray]:
         return reference.run(
-            state.x,
-            state.prot,
-            params.dxp,
-            params.dxr,
-            alpha3,
-            iaep=params.iaep,
-            ipep=params.ipep,
-            c=params.c,
+            **inputs,
+            iaep=cfg.iaep,
+            ipep=cfg.ipep,
+            c=cfg.c,
             n_transient=cfg.n_transient,
             n_window=cfg.n_window,
-            ref=cfg.network.ref,
             dtype=cfg.dtype,
         )
 
-    return Case(cfg, state.x.shape[0], state.x.shape[1], call)
+    return Case(cfg, inputs["x0"].shape[0], inputs["x0"].shape[1], call)
 
 
 def same_computation(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> tuple[bool, str]:

@@ -6,7 +6,7 @@ import pytest
 import legjax  # noqa: F401  (enables x64 and the host devices before jax is used)
 from legjax import config
 from legjax.cube import reduce
-from legjax.engine import simulate
+from legjax.engine import reference, simulate
 
 BIN = 0.0075  # the paper's bin width
 
@@ -28,6 +28,25 @@ def small_cfg(**sections):
     for sec, vals in sections.items():
         base.setdefault(sec, {}).update(vals)
     return config.from_dict(base)
+
+
+def ref_pair_inputs(cfg) -> dict:
+    """The numpy baseline's own inputs for a pair config (``reference.pair_grid_inputs``, from
+    the config's numbers, not from ``simulate.pair_grid``: a grid-building bug on either side
+    shows up as a mismatch)."""
+    return reference.pair_grid_inputs(cfg.starts, cfg.alpha, cfg.vbar, cfg.x0, cfg.mechanism,
+                                      cfg.vp, cfg.dt, ipep=cfg.ipep)  # fmt: skip
+
+
+def ref_network_inputs(cfg) -> dict:
+    """The numpy baseline's own inputs for a network config (``reference.network_inputs``,
+    from the coupling entries as written, not from ``simulate.network_grid``)."""
+    net = cfg.network
+    return reference.network_inputs(
+        net.legs, [c.to_dict() for c in net.couplings], cfg.vbar, cfg.alpha, n_ic=net.n_ic,
+        seed=net.seed, reference=net.reference, scaled=net.scaled, vp=cfg.vp, dt=cfg.dt,
+        iaep=cfg.iaep, ipep=cfg.ipep,
+    )  # fmt: skip
 
 
 @pytest.fixture

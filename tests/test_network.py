@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ref_network_inputs
 
 from legjax import config, sweep
 from legjax.config import ConfigError
@@ -148,19 +149,22 @@ def test_initial_states_depend_on_seed_and_index_only():
 
 
 def test_hexapod_onsets_equal_numpy_baseline():
-    """float64 onset steps of all six legs equal the independent numpy implementation (which
-    reads the same tensor), run by run, chatter-prone transients included."""
+    """float64 onset steps of all six legs equal the independent numpy implementation, run by
+    run, chatter-prone transients included. The baseline builds its own tensor, speeds and
+    seeded initial states from the coupling entries (``reference.network_inputs``), so a bug
+    in ``Network.tensor``, ``initial_states`` or ``network_grid`` fails here too."""
     cfg = hexapod(sweep={"vbar": [0.15, 0.55, 0.95], "ic": {"num": 6}},
                   integrate={"transient": 30.0, "window": 40.0})  # fmt: skip
     state, params, _ = simulate.network_grid(cfg)
     assert not np.any(params.alpha[:, 3:])  # no M4 / M2T: the baseline's three channels suffice
     n = cfg.n_transient + cfg.n_window
     ours = simulate.onset_steps(state, params, n, max_onsets=200)
-    kw = dict(n_transient=cfg.n_transient, n_window=cfg.n_window, ref=cfg.network.ref)
-    ref = reference.run(state.x, state.prot, params.dxp, params.dxr, params.alpha[:, :3],
-                        record_onsets=200, **kw)  # fmt: skip
+    kw = dict(n_transient=cfg.n_transient, n_window=cfg.n_window)
+    inputs = ref_network_inputs(cfg)
+    assert inputs["ref"] == cfg.network.ref == HEXAPOD_LEGS.index("L3")
+    ref = reference.run(**inputs, record_onsets=200, **kw)
     np.testing.assert_array_equal(ours, ref["onsets"])
-    stream = simulate.run_chunks(state, params, chunk_size=1000, **kw)
+    stream = simulate.run_chunks(state, params, chunk_size=1000, ref=cfg.network.ref, **kw)
     for name in ("cycles", "undefined", "chatter"):
         np.testing.assert_array_equal(stream[name], ref[name], err_msg=name)
     np.testing.assert_allclose(stream["phase"], ref["phase"], atol=1e-12, equal_nan=True)
@@ -190,10 +194,11 @@ def test_two_leg_network_reproduces_the_pair_preset(mechanism, alpha):
     kw = dict(n_transient=pair.n_transient, n_window=pair.n_window, chunk_size=100)
     ra, rb = simulate.run_chunks(ps, pp, **kw), simulate.run_chunks(ps, np_, **kw)
     np.testing.assert_array_equal(ra["phase"], rb["phase"])
-    # and the network's own random starts, through the cube, agree with the baseline
+    # and the network's own random starts, through the cube, agree with the baseline (which
+    # draws them itself)
     cube = sweep.run_sweep(net)
-    ref = reference.run(ns.x, ns.prot, np_.dxp, np_.dxr, np_.alpha[:, :3],
-                        n_transient=net.n_transient, n_window=net.n_window)  # fmt: skip
+    ref = reference.run(**ref_network_inputs(net), n_transient=net.n_transient,
+                        n_window=net.n_window)  # fmt: skip
     np.testing.assert_allclose(cube["phase"].values.reshape(-1), ref["phase"][:, 0], atol=1e-12)
 
 
@@ -284,10 +289,18 @@ def test_network_cli_sweep_plot_gait_and_errors(tmp_path, capsys):
 def test_fig2_cross_body_multistability():
     """The paper (Sect. 2): three distinct cross-body phase relationships for vbar ~ 0.75-0.8,
     two for ~ 0.8-0.9, one elsewhere. legjax finds exactly that with the Fig. 2 protocol
-    (single-linkage clusters within 0.02 cycles, at least 2 of 100 runs), and the same counts
+    (single-linkage clusters within 0.005 to 0.03 cycles, any size), and the same counts
     at dt = 0.005 and 0.0025 (docs/network.md), so they are dynamics, not Euler artefacts."""
     ds = sweep.run_sweep(hexapod(sweep={"vbar": [0.6, 0.78, 0.85, 0.95], "ic": {"num": 100}}))
+    # The expected counts are the paper's (one, three, two, one at these speeds). The cube's
+    # count uses a tunable link tolerance (0.02) and least size (2): the same counts must come
+    # out over a 6-fold range of tolerances and for either least size, so the groups are
+    # separated by more than 0.03 cycles and each is linked at 0.005 (not a tuned value).
     assert ds["clusters"].isel(alpha=0).values.tolist() == [1, 3, 2, 1]
+    ph = ds["phase"].isel(alpha=0).values  # (vbar, ic, leg)
+    for tol in (0.005, 0.01, 0.02, 0.03):
+        for least in (1, 2):
+            assert [int(reduce.clusters(p, tol, least)) for p in ph] == [1, 3, 2, 1], tol
     r3 = ds["phase"].sel(leg="R3", vbar=0.85).isel(alpha=0).values
     assert np.all(np.abs(r3 - 0.5) > 0.02) and 0.2 < np.mean(r3 > 0.5) < 0.8  # two states
 

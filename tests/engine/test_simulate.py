@@ -3,7 +3,7 @@
 import jax
 import numpy as np
 import pytest
-from conftest import small_cfg
+from conftest import ref_pair_inputs, small_cfg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -11,13 +11,11 @@ from legjax.engine import reference, simulate
 from legjax.engine.model import LegState, StepParams
 
 
-def _ref_inputs(state, params):
-    return dict(x0=state.x, prot0=state.prot, dxp=params.dxp, dxr=params.dxr, alpha=params.alpha)
-
-
 @pytest.mark.parametrize("mechanism, alpha", [(1, -0.6), (2, 0.25), (3, 0.5), (2, 2.5), (3, 1.9)])
 def test_onset_steps_equal_numpy_baseline(mechanism, alpha):
-    """float64 onset step indices of every leg equal the numpy baseline's, run by run.
+    """float64 onset step indices of every leg equal the numpy baseline's, run by run, the
+    baseline building its own inputs from the config (``reference.pair_grid_inputs``): catches
+    a step or a grid-building bug on either side.
 
     (2, 2.5) chatters (PEP above AEP), (3, 1.9) lies in M3's complex regions II/III."""
     cfg = small_cfg(
@@ -29,7 +27,7 @@ def test_onset_steps_equal_numpy_baseline(mechanism, alpha):
     n = cfg.n_transient + cfg.n_window
     ours = simulate.onset_steps(state, params, n, max_onsets=400)
     ref = reference.run(
-        **_ref_inputs(state, params), n_transient=cfg.n_transient, n_window=cfg.n_window,
+        **ref_pair_inputs(cfg), n_transient=cfg.n_transient, n_window=cfg.n_window,
         record_onsets=400,
     )  # fmt: skip
     assert (ours >= 0).sum() > 100 * len(ours) // 10  # the runs really step
@@ -38,7 +36,8 @@ def test_onset_steps_equal_numpy_baseline(mechanism, alpha):
 
 @pytest.mark.parametrize("mechanism, alpha", [(1, -0.6), (2, 0.25), (3, 0.5), (2, 2.5), (3, 1.9)])
 def test_streamed_statistics_equal_numpy_baseline(mechanism, alpha):
-    """The production scan's streamed statistics (bit-history decoding) equal the baseline's."""
+    """The production scan's streamed statistics (bit-history decoding) equal the baseline's
+    (on the baseline's own inputs)."""
     cfg = small_cfg(
         network={"mechanism": mechanism},
         sweep={"vbar": [0.12, 0.4, 0.7, 1.0], "alpha": [alpha], "ic": {"num": 13}},
@@ -47,7 +46,7 @@ def test_streamed_statistics_equal_numpy_baseline(mechanism, alpha):
     state, params, _ = simulate.pair_grid(cfg)
     kw = dict(n_transient=cfg.n_transient, n_window=cfg.n_window)
     ours = simulate.run_chunks(state, params, chunk_size=10**6, **kw)
-    ref = reference.run(**_ref_inputs(state, params), record_onsets=2000, **kw)
+    ref = reference.run(**ref_pair_inputs(cfg), record_onsets=2000, **kw)
     for name in ("cycles", "undefined", "chatter"):
         np.testing.assert_array_equal(ours[name], ref[name], err_msg=name)
     np.testing.assert_allclose(ours["phase"], ref["phase"], atol=1e-12, equal_nan=True)

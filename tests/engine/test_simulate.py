@@ -7,6 +7,7 @@ from conftest import ref_pair_inputs, small_cfg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from legjax.cube import reduce
 from legjax.engine import reference, simulate
 from legjax.engine.model import LegState, StepParams
 
@@ -110,11 +111,18 @@ def test_uncoupled_euler_period_error_shrinks_linearly_with_dt():
     assert mean[0.0025] / 0.0025 < 3 * mean[0.01] / 0.01
 
 
-@pytest.mark.parametrize("s", [2.0, 4.0, 0.5])
+@pytest.mark.parametrize("s", [2.3, 5.3])
 @pytest.mark.parametrize("mechanism, alpha", [(1, -0.6), (2, 0.25), (3, 0.5)])
-def test_time_rescaling_leaves_onset_steps_unchanged(s, mechanism, alpha):
-    """v_p -> s v_p with dt, transient, window -> /s (s a power of two, so dxp and dxr are the
-    same floats): every onset step index, hence every phase, is unchanged."""
+def test_time_rescaling_moves_phases_by_less_than_a_step(s, mechanism, alpha):
+    """v_p -> s v_p with dt, transient, window -> /s is a change of time unit, so the model's
+    phases are unchanged; Euler's are not exactly, because dxr = (-vbar s v_p)(dt / s) is a
+    different float (s is chosen so that it differs in every run: asserted). A threshold
+    within rounding of the step lattice can then be crossed one step earlier or later, which
+    moves each of a cycle's three onset steps (L1's two, L2's one) by at most one step:
+    phi = a / b with |da|, |db| <= 2 changes by at most 4 / (b - 2), and b >= N - 1 steps,
+    N = floor(T1 / dt). The circular mean of unit vectors each turned by at most e turns by at
+    most e / R (R the resultant). Catches a rescaling bug (dt, vp or step counts used
+    inconsistently), which moves phases by many steps."""
     base = dict(network={"mechanism": mechanism}, sweep={"alpha": [alpha]})
     a = small_cfg(**base)
     b = small_cfg(
@@ -123,15 +131,17 @@ def test_time_rescaling_leaves_onset_steps_unchanged(s, mechanism, alpha):
         **base,
     )
     assert (a.n_transient, a.n_window) == (b.n_transient, b.n_window)
-    sa, pa, _ = simulate.pair_grid(a)
+    sa, pa, shape = simulate.pair_grid(a)
     sb, pb, _ = simulate.pair_grid(b)
-    n = a.n_transient + a.n_window
-    oa = simulate.onset_steps(sa, pa, n, 64)
-    np.testing.assert_array_equal(oa, simulate.onset_steps(sb, pb, n, 64))
-    assert (oa >= 0).sum() > 0
+    assert np.all(pa.dxr != pb.dxr)  # the rescaled run really has other floats
     kw = dict(n_transient=a.n_transient, n_window=a.n_window, chunk_size=4096)
     ra, rb = simulate.run_chunks(sa, pa, **kw), simulate.run_chunks(sb, pb, **kw)
-    np.testing.assert_array_equal(ra["phase"], rb["phase"])
+    vbar = np.broadcast_to(np.asarray(a.vbar)[None, None, :, None], shape).reshape(-1, 1)
+    n_cycle = np.floor((a.D / a.vp + a.D / (vbar * a.vp)) / a.dt)
+    bound = 4 / ((n_cycle - 3) * ra["resultant"])
+    assert np.all(np.isfinite(ra["phase"]))
+    assert np.all(np.abs(reduce.circ_distance(ra["phase"], rb["phase"])) <= bound)
+    assert np.all(np.abs(ra["cycles"] - rb["cycles"]) <= 1)
 
 
 @pytest.mark.parametrize("mechanism", [1, 2, 3])

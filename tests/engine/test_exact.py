@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import legjax
-from legjax import cli, config
+from legjax import cli, config, theory
 from legjax.cube import io, reduce
 from legjax.engine import exact, simulate
 
@@ -185,7 +185,9 @@ def test_m2_above_the_aep_chatters_and_is_pinned():
 
 def test_m2_chatter_is_reported_in_counted_cycles():
     """A sweep at alpha2 = 2.5 terminates, and every run that chatters in a counted cycle has
-    status chatter. Counting cycle 0 too (k_lo = 0), the chattering runs are predicted: L2
+    status chatter: against the runs predicted from the geometry (k_lo = 0) and against a
+    hand loop over ``one_cycle`` (the spec's window); catches a status reduction that drops or
+    invents chatter. Counting cycle 0 too (k_lo = 0), the chattering runs are predicted: L2
     retracts through the window's rising edge (protraction starts, and retraction starts
     with x0 > IPEP + u_r Tp), or it reaches the IAEP inside the window (retraction starts with
     x0 < IPEP + c IAEP). (From cycle 1 on, L2 reaches the IAEP exactly when the window closes,
@@ -206,13 +208,22 @@ def test_m2_chatter_is_reported_in_counted_cycles():
     away = prot | ((np.abs(x - edge) > 1e-9) & (np.abs(x - low) > 1e-9))
     chat = ds["chatter"].values > 0
     np.testing.assert_array_equal(chat[away], want[away])
-    status = ds["status"].values
-    np.testing.assert_array_equal(status == reduce.CHATTER, chat)
+    status = ds["status"].values  # the cube's status, against the prediction (not the count)
+    np.testing.assert_array_equal(status[away] == reduce.CHATTER, want[away])
     assert np.isfinite(res["x"]).all() and want.sum() > 20
-    full = legjax.run_sweep(cfg)  # the spec's own window (k >= 1): terminates, same rules
-    np.testing.assert_array_equal(
-        full["status"].values == reduce.CHATTER, full["chatter"].values > 0
-    )
+    # The spec's own window (k >= 1): the sweep terminates, and its status is chatter exactly
+    # where a plain Python loop over ``one_cycle`` finds a chattering cycle in the window.
+    full = legjax.run_sweep(cfg)
+    x, prot, p, k_lo, k_hi = exact.pair_grid(cfg)[0]
+    cyc = jax.jit(jax.vmap(exact.one_cycle, in_axes=(0, 0, 0)))
+    chatters = np.zeros(len(x), bool)
+    for k in range(int(k_hi.max()) + 1):
+        c = cyc(x, prot, p)
+        chatters |= (k >= k_lo) & (k <= k_hi) & (np.asarray(c.chatter) > 0)
+        x, prot = c.x, c.prot
+    got = full["status"].values == reduce.CHATTER
+    np.testing.assert_array_equal(got, chatters.reshape(got.shape))
+    assert 0 < got.sum() < got.size  # both outcomes occur
 
 
 @pytest.mark.parametrize("max_events", [8, 64])
@@ -310,7 +321,6 @@ def test_one_cycle_equals_theory_first_return(mechanism, alpha):
     (a separate, symbolic implementation of the same spec) away from its breakpoints,
     including the chattering (2, 2.5) and Zeno (3, 2.5) cases; and three cycles equal
     Sigma^3 (``theory.iterate``)."""
-    theory = pytest.importorskip("legjax.theory")
     rng = np.random.default_rng(mechanism)
     cyc = jax.jit(jax.vmap(exact.one_cycle, in_axes=(0, 0, None)))
     a = np.zeros(3)

@@ -1,4 +1,7 @@
-"""Shared test helpers: strict float64 JAX, tolerances in one place, small configs."""
+"""Shared test helpers: strict float64 JAX, tolerances in one place, small configs, the
+baseline's own inputs, and a brute-force composition of return maps in rationals."""
+
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -53,3 +56,49 @@ def ref_network_inputs(cfg) -> dict:
 def pair_runs():
     """(state, params, shape) of a small M1 grid."""
     return simulate.pair_grid(small_cfg())
+
+
+def first_return_tables(mech, vbar, alpha, **geom) -> dict[bool, list[tuple]]:
+    """Sigma_r (key False) and Sigma_p (key True) of ``theory.first_return`` as plain tuples
+    ``(lo, hi, slope, intercept, image protracting)``, for ``compose``."""
+    from legjax import theory
+
+    return {
+        s == "protraction": [(p.lo, p.hi, p.slope, p.intercept, p.protracting)
+                             for p in theory.first_return(mech, vbar, alpha, s, **geom).pieces]
+        for s in theory.STARTS
+    }  # fmt: skip
+
+
+def compose(first: dict[bool, list[tuple]], protracting: bool, n: int, lo=-1, hi=1) -> list:
+    """Sigma^n from ``(lo, hi)`` by brute force, exact in ``Fraction``: an independent (naive)
+    composition of the first-return pieces, not ``theory.iterate``. Each piece of the current
+    map, affine ``x -> s x + c`` with image color ``col``, is cut where its image crosses a
+    breakpoint of the first return of that color. Returns the open pieces
+    ``(lo, hi, slope, intercept, protracting)`` in increasing x (adjacent ones may share an
+    affine map: ``affine_count``)."""
+    pieces = [(Fraction(lo), Fraction(hi), Fraction(1), Fraction(0), protracting)]
+    for _ in range(n):
+        new = []
+        for a, b, s, c, col in pieces:
+            for qa, qb, qs, qc, qcol in first[col]:
+                if s == 0:
+                    if qa <= c < qb or c == qb == hi:
+                        new.append((a, b, Fraction(0), qs * c + qc, qcol))
+                    continue
+                xa, xb = sorted(((qa - c) / s, (qb - c) / s))
+                u, v = max(a, xa), min(b, xb)
+                if u < v:
+                    new.append((u, v, qs * s, qs * c + qc, qcol))
+        pieces = sorted(new)
+    return pieces
+
+
+def affine_count(pieces: list) -> int:
+    """Maximal intervals on which a map from ``compose`` is one affine map of one color."""
+    n, prev = 0, None
+    for a, b, s, c, col in pieces:
+        if prev is None or (s, c, col) != prev[0] or a != prev[1]:
+            n += 1
+        prev = ((s, c, col), b)
+    return n

@@ -6,14 +6,16 @@ compares against a number legjax produced earlier."""
 import math
 from fractions import Fraction as F
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import affine_count, compose, first_return_tables
 
 import legjax
 from legjax import config, theory
 from legjax.cube import compare
-from legjax.engine import model
+from legjax.engine import exact, model
 from legjax.theory import m3dyn, paper
 from legjax.theory.cube import run_theory
 
@@ -66,7 +68,9 @@ def test_eqs_6_7_12_13_sender_path_and_pep_schedules():
     # Euler's period error is below (2 + v + 1/v) dt per cycle (docs/numerics.md)
     assert np.max(np.abs(x - eq6)) < 2 * (2 + v + 1 / v) * dt
     assert np.mean(prot != ~ret) < 1e-3
-    assert np.min(printed[ret]) < -1 - 0.9 * D  # the printed branch leaves [IPEP, IAEP]
+    # the printed branch is not the path: it is D away from the Euler path of eq. 1 at the
+    # end of each retraction (it reaches IPEP - D, where the path is back at IPEP)
+    assert np.max(np.abs(x - printed)[ret]) > 0.9 * D
     st = model.LegState(jnp.asarray(x)[None], jnp.asarray(prot)[None])
     p = model.StepParams(jnp.float64(dt), jnp.float64(-v * dt), jnp.zeros((3, 1, 1)), c=c)
     m1, m2, m3 = (np.asarray(model.mechanism_output(k, st, p, 0)) for k in range(3))
@@ -93,13 +97,27 @@ def test_eqs_6_7_12_13_sender_path_and_pep_schedules():
 
 def test_sect3_equivalence_classes_partition_ipep_to_iaep():
     """Sect. 3 prints 'initial positions IAEP <= x <= IPEP'; the five classes partition
-    [IPEP, IAEP] (also with a shifted geometry)."""
+    [IPEP, IAEP] (also with a shifted geometry). Checked against the exact event engine (an
+    independent implementation of one cycle, ``exact.one_cycle``): at 4000 starts spread over
+    [IPEP, IAEP], both ends included, Sigma_r's pieces give the engine's image and color, and
+    the engine's images fall into exactly five affine runs of the sampled starts (a brute-force
+    count: neighbouring starts on one run share slope, intercept and color). Catches a piece
+    missing, overlapping or ending short of an end of the interval."""
+    cyc = jax.jit(jax.vmap(exact.one_cycle, in_axes=(0, 0, None)))
     for geom, (lo, hi) in (({}, (-1, 1)), ({"iaep": 2.0, "ipep": -1.0}, (-1, 2))):
         m = theory.first_return(1, 0.9, -0.5, "retraction", **geom)
-        ps = m.pieces
-        assert ps[0].lo == lo and ps[-1].hi == hi
-        assert all(a.hi == b.lo for a, b in zip(ps[:-1], ps[1:], strict=True))
-    assert len(theory.first_return(1, 0.9, -0.5, "retraction").pieces) == 5
+        x = np.concatenate([[lo], lo + (hi - lo) * (np.arange(4000) + 0.5) / 4000, [hi]])
+        c = cyc(x, np.zeros(x.shape, bool), exact.params(0.9, [-0.5, 0.0, 0.0], **geom))
+        y, col = np.asarray(c.x), np.asarray(c.prot)
+        x1, c1 = m(x)
+        # (x = IAEP returns to IAEP exactly at T1, the instant L2 switches to retraction: a tie
+        # of the colors, decided either way; its position is compared)
+        assert np.max(np.abs(x1 - y)) < 1e-12 and np.array_equal(c1[:-1], col[:-1])
+        slope = np.diff(y) / np.diff(x)
+        cut = ((np.abs(np.diff(slope)) > 1e-6) | (np.abs(np.diff(y[:-1] - slope * x[:-1])) > 1e-6)
+               | (col[1:-1] != col[:-2]) | (col[1:-1] != col[2:]))  # fmt: skip
+        runs = np.diff(np.concatenate([[-1], np.flatnonzero(cut), [len(slope) - 1]]))
+        assert np.sum(runs >= 3) == 5 == len(m.pieces)  # (runs of 1-2 straddle a breakpoint)
 
 
 # ---- parameter-chart formulas not covered elsewhere ----------------------------------------
@@ -139,15 +157,26 @@ def _max_l(mech, v, a):
 @pytest.mark.parametrize("v", [F(3, 10), F(1, 2), F(4, 5)])
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_m2_thin_boundaries(v, n):
-    """The pieces of Sigma_r* change across IAEP c/(n(v+1)), from 2m + 2 below to 2m + 1
-    above, m being the number of iterations to Sigma* on both sides (exact rationals). The
-    paper's '2n + 1 or 2n + 2' holds with its own n, which is m - 1: the offset of its
-    iteration boundaries (docs/theory.md, corrections 5 and 11)."""
+    """The pieces of Sigma_r* change across IAEP c/(n(v+1)), from 2n + 4 below to 2n + 3
+    above (printed 2n + 2 and 2n + 1), n + 1 being the iterations to Sigma* on both sides
+    (exact rationals). The expected counts are not read off ``theory.asymptotic``: they are
+    counted by brute force, composing Sigma_r and Sigma_p naively in ``Fraction`` (conftest
+    ``compose``) m + 2, m + 3 and m + 4 times (Sigma* = Sigma^m after m iterations, so all
+    three must agree) and counting maximal affine pieces. The paper's '2n + 1 or 2n + 2'
+    holds with its own n, which is m - 1: the offset of its iteration boundaries
+    (docs/theory.md, corrections 5 and 11)."""
     b, eps = paper.m2_thin_boundary(v, n, iaep=1, c=F(1, 10)), F(1, 10**7)
     m = _max_l(2, v, b - eps)
     assert m == _max_l(2, v, b + eps) == n + 1
     assert paper.m2_iteration_boundary(v, n, iaep=1, c=F(1, 10)) < b  # printed n-th below
-    assert (_pieces(2, v, b - eps), _pieces(2, v, b + eps)) == (2 * m + 2, 2 * m + 1)
+    brute = []
+    for a in (b - eps, b + eps):
+        first = first_return_tables(2, v, a)
+        counts = {affine_count(compose(first, False, k)) for k in (m + 2, m + 3, m + 4)}
+        assert len(counts) == 1, counts  # Sigma^k has stopped changing
+        brute.append(counts.pop())
+    assert brute == [2 * n + 4, 2 * n + 3] != [2 * n + 2, 2 * n + 1]
+    assert (_pieces(2, v, b - eps), _pieces(2, v, b + eps)) == tuple(brute)
 
 
 def test_m1_triple_point_moves_with_the_geometry():

@@ -4,12 +4,15 @@ arithmetic (``fractions.Fraction``) at several points, never on floats alone."""
 
 from fractions import Fraction as F
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from legjax import theory
+from legjax.engine import exact
 from legjax.theory import paper
 
 V, A = 0.9, -0.5  # the paper's worked example, sect. 3
@@ -183,8 +186,9 @@ def test_m2_iteration_boundaries_are_offset_by_one(v, n):
     printed n-th boundary IAEP c/((n+1) v + n) separates Sigma^(n+1) from Sigma^(n+2), and
     the printed max-steps formula is one short."""
     c, eps = F(1, 10), F(1, 10**7)
-    b = paper.m2_iteration_boundary(v, n - 1, iaep=1, c=c) if n > 1 else c / v
-    assert b == c / (n * v + n - 1)
+    b = c / (n * v + n - 1)  # the exact n-th boundary (docs/chart.md), checked on the maps below
+    if n > 1:
+        assert paper.m2_iteration_boundary(v, n - 1, iaep=1, c=c) == b  # the printed (n-1)-th
     assert _max_l(2, v, b + eps) == n and _max_l(2, v, b - eps) == n + 1
     printed = paper.m2_iteration_boundary(v, n, iaep=1, c=c)
     assert _max_l(2, v, printed + eps) == n + 1
@@ -347,7 +351,33 @@ def test_density_matches_histogram_of_phi_star(case, v, u, start):
 
 def test_negative_multiplier_fixed_point_is_a_limit_not_a_two_cycle():
     """M1 + M2 at (0.9; -0.5, 0.25): most retraction starts converge to x = 0.8 with
-    multiplier -0.9, always with the onset at L1's switch (phase v/(v+1)): one atom."""
+    multiplier -0.9, always with the onset at L1's switch (phase v/(v+1)): one atom.
+
+    Its mass is not a pasted number: it is counted by brute force on the exact event engine
+    (independent code): 8000 starts at the midpoints of equal cells of [-1, 1], 400 cycles
+    (0.9^400 ~ 1e-18), then the fraction that sits at (0.8, retracting) with its onset at
+    phase v/(v+1). A cell is misclassified only if a basin boundary cuts it, and the basins'
+    boundaries are among Sigma*'s breakpoints, so the count is within (pieces - 1) / 8000."""
     d = theory.density((1, 2), V, (A, 0.25), "retraction")
     assert d.undefined == 0 and len(d.atoms) == 1
-    assert abs(d.atoms[0, 0] - V / (V + 1)) < 1e-9 and abs(d.atoms[0, 1] - 0.7888888889) < 1e-6
+    assert abs(d.atoms[0, 0] - V / (V + 1)) < 1e-9
+    n = 8000
+    x = -1 + 2 * (np.arange(n) + 0.5) / n
+    p = exact.params(V, [A, 0.25, 0.0])
+    cyc = jax.vmap(exact.one_cycle, in_axes=(0, 0, None))
+
+    @jax.jit
+    def settle(x):
+        def body(c, _):
+            k = cyc(*c, p)
+            return (k.x, k.prot), None
+
+        return cyc(*jax.lax.scan(body, (x, jnp.zeros(x.shape, bool)), None, length=400)[0], p)
+
+    last = settle(jnp.asarray(x))
+    t1 = 2 + 2 / V
+    at = (np.abs(np.asarray(last.x) - 0.8) < 1e-9) & ~np.asarray(last.prot)
+    at &= np.asarray(last.defined) & (np.abs(np.asarray(last.first) / t1 - V / (V + 1)) < 1e-9)
+    pieces = len(theory.asymptotic((1, 2), V, (A, 0.25), "retraction").pieces)
+    assert abs(d.atoms[0, 1] - at.mean()) <= (pieces - 1) / n, (d.atoms[0, 1], at.mean())
+    assert 0.5 < at.mean() < 1  # "most", not all

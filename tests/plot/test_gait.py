@@ -32,19 +32,52 @@ def _pair(vbar=0.5):
                              "integrate": INTEGRATE})  # fmt: skip
 
 
+def _plain_euler(x, prot, vbar, cfg, n):
+    """Eq. 1 for one uncoupled leg in plain Python floats (the spec's step: switch on the
+    state at the step's start, then move): the flag each step moves with, (n,) bool."""
+    dxp, dxr = cfg.vp * cfg.dt, (-vbar * cfg.vp) * cfg.dt
+    flags = np.empty(n, bool)
+    for k in range(n):
+        if prot and x >= cfg.iaep:
+            prot = False
+        elif not prot and x <= cfg.ipep:
+            prot = True
+        flags[k] = prot
+        x += dxp if prot else dxr
+    return flags
+
+
+def _duty_whole_cycles(flags):
+    """Stance (retracting) fraction over the whole cycles between the first and the last
+    protraction onset of a flag sequence."""
+    on = np.flatnonzero(flags[1:] & ~flags[:-1]) + 1
+    seg = flags[on[0] : on[-1]]
+    return 1 - seg.mean()
+
+
 @pytest.mark.parametrize("vbar", [0.75, 1.0])
 def test_uncoupled_duty_factor_and_swing_length(vbar):
-    # Euler overshoots a threshold by less than one step of the leg's velocity, which costs up
-    # to dxp/|dxr| = 1/vbar extra retraction steps and vbar extra protraction steps per cycle:
-    # within 2 dt/period (and a swing within one step of D/vp) for 1/2 < vbar <= 1.
+    """The shown flags equal a plain-Python Euler integration of each uncoupled leg from the
+    network's initial state (independent code), step by step; the stated duty factor
+    ``duty_factor`` agrees with the stance fraction of that integration over its whole cycles
+    (30 periods): Euler overshoots a threshold by less than one step of the leg's velocity,
+    which costs up to dxp/|dxr| = 1/vbar extra retraction steps and vbar extra protraction
+    steps per cycle, so within 2 dt/period (and a swing within one step of D/vp) for
+    1/2 < vbar <= 1. Catches a wrong formula, a wrong speed or a shifted window."""
     cfg = _uncoupled()
     period = cfg.D / cfg.vp + cfg.D / (vbar * cfg.vp)
+    x0, prot0 = cfg.network.initial_states(cfg.ipep, cfg.iaep)
     for ic in range(cfg.network.n_ic):
         d = gait.gait_data(cfg, vbar, ic=ic)
         assert d.legs == ("A", "B")
-        assert d.duty_factor == pytest.approx(1 / (vbar + 1))
         assert d.t_start == pytest.approx(cfg.transient)
         assert d.t_end - d.t_start == pytest.approx(5 * period, abs=cfg.dt)
+        n_long = d.n_start + int(30 * period / cfg.dt)
+        for leg in range(2):
+            plain = _plain_euler(float(x0[ic, leg]), bool(prot0[ic, leg]), vbar, cfg, n_long)
+            np.testing.assert_array_equal(d.protracting[leg],
+                                          plain[d.n_start : d.n_start + d.n_steps])  # fmt: skip
+            assert abs(d.duty_factor - _duty_whole_cycles(plain)) <= 2 * cfg.dt / period
         assert np.all(np.abs(d.measured - d.duty_factor) <= 2 * cfg.dt / period)
         for iv in d.intervals:
             full = iv[(iv[:, 0] > d.t_start) & (iv[:, 1] < d.t_end)]

@@ -1,12 +1,16 @@
 """Fig. 3 from the theory: panel data against the paper's closed forms and the theory's own
 maps, and the ``legjax figure`` verb (PNG written; bad input -> one line, exit 2)."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from legjax import cli, theory
 from legjax.cube.reduce import bin_edges
+from legjax.engine import exact
 from legjax.plot import figures
+from legjax.theory import paper
 
 PNG = b"\x89PNG\r\n\x1a\n"
 VB, A1 = 0.9, -0.5  # the paper's sect. 3 example
@@ -51,11 +55,17 @@ def test_panel_a_trajectories_return_to_sigma(m1):
 
 
 def test_panels_b_c_pieces_and_colors(m1):
+    """Panel B/C segments against eq. 8 (the paper's closed form, ``paper.eq8_sigma_r``), not
+    against the pieces they are drawn from: at interior points of every segment the drawn
+    line is eq. 8's image and the segment's color is eq. 8's."""
     xy, prot, conv = figures.map_segments(m1.sigma)
     assert xy.shape == (5, 2, 2) and conv.all()
-    np.testing.assert_array_equal(prot, [False, True, True, False, False])  # eq. 8 colors
-    for seg, p in zip(xy, m1.sigma.pieces, strict=True):
-        np.testing.assert_allclose(seg[:, 1], p.slope * seg[:, 0] + p.intercept)
+    for seg, col in zip(xy, prot, strict=True):
+        t = np.array([0.1, 0.5, 0.9])
+        x = seg[0, 0] + t * (seg[1, 0] - seg[0, 0])
+        want, wcol = paper.eq8_sigma_r(x, VB, A1)
+        np.testing.assert_allclose(seg[0, 1] + t * (seg[1, 1] - seg[0, 1]), want, atol=1e-12)
+        assert np.all(wcol == col)
     np.testing.assert_allclose(xy[:, 0, 0], m1.x0[:-1])
     np.testing.assert_allclose(xy[:, 1, 0], m1.x0[1:])
     xs, prot_s, conv_s = figures.map_segments(m1.sigma_star)
@@ -63,10 +73,28 @@ def test_panels_b_c_pieces_and_colors(m1):
 
 
 def test_panel_d_curve_breaks_at_jumps():
+    """Panel D's curve is phi*(x), checked on the exact event engine (independent code: 300
+    cycles of ``exact.one_cycle`` from each plotted x, then the next cycle's onset time / T1),
+    at every plotted x more than 1e-3 from a breakpoint; and it breaks (NaN) at the jumps."""
     asym = theory.asymptotic(3, 0.5, 0.6, "retraction")  # phi* jumps at x = -0.4 here
     x, phi = figures.phi_star_curve(asym, n=801)
     ok = ~np.isnan(x)
-    np.testing.assert_allclose(phi[ok], asym.phi_star(x[ok]))
+    far = ok & ~np.isnan(phi)
+    far[far] = np.min(np.abs(x[far][:, None] - asym.breakpoints[None]), axis=1) > 1e-3
+    p = exact.params(0.5, [0.0, 0.0, 0.6])
+    cyc = jax.vmap(exact.one_cycle, in_axes=(0, 0, None))
+
+    @jax.jit
+    def settle(x0):
+        def body(c, _):
+            k = cyc(*c, p)
+            return (k.x, k.prot), None
+
+        return cyc(*jax.lax.scan(body, (x0, jnp.zeros(x0.shape, bool)), None, length=300)[0], p)
+
+    last = settle(jnp.asarray(x[far]))
+    assert far.sum() > 700 and np.all(np.asarray(last.defined))
+    np.testing.assert_allclose(phi[far], np.asarray(last.first) / (2 + 2 / 0.5), atol=1e-9)
     assert np.all(np.isin(asym.breakpoints, x[ok]))
     finite = ~np.isnan(phi[:-1]) & ~np.isnan(phi[1:])
     assert np.max(np.abs(np.diff(phi))[finite]) < 0.01  # no line drawn across a jump
@@ -74,9 +102,20 @@ def test_panel_d_curve_breaks_at_jumps():
 
 
 def test_panel_e_is_the_binned_density(m1):
+    """Panel E against eq. 11 (``paper.eq11_density``, the closed form), not against the
+    density it is binned from: each bin's height is eq. 11's mean over the bin (401 samples
+    of the piecewise-constant density per bin, so within 1/400 of the largest jump where a
+    bin straddles a piece edge, exact elsewhere); mass 1."""
     np.testing.assert_array_equal(m1.edges, bin_edges(0.0075))
-    np.testing.assert_allclose(m1.hist, theory.density(1, VB, A1, "retraction").binned(0.0075))
     np.testing.assert_allclose(m1.hist.sum() * 0.0075, 1.0)
+    e = m1.edges
+    sub = e[:-1, None] + (e[1:] - e[:-1])[:, None] * (np.arange(401) + 0.5)[None] / 401
+    dens = paper.eq11_density(np.mod(sub, 1.0), VB, A1)
+    want = dens.mean(axis=1)
+    flat = np.ptp(dens, axis=1) == 0  # bins inside one piece of eq. 11
+    assert flat.sum() > 100 and (~flat).sum() >= 4
+    np.testing.assert_allclose(m1.hist[flat], want[flat], rtol=1e-9, atol=1e-12)
+    assert np.max(np.abs(m1.hist - want)) <= np.max(dens) / 400
     # eq. 11: 2/v + 3v + 5 on (-alpha_1, 1/(v+1)) = (0.5, 0.526)
     centre = np.searchsorted(m1.edges, 0.513) - 1
     np.testing.assert_allclose(m1.hist[centre], 2 / VB + 3 * VB + 5, rtol=1e-9)

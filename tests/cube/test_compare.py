@@ -6,6 +6,7 @@ import xarray as xr
 from conftest import BIN, small_cfg
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.optimize import linprog
 
 import legjax
 from legjax import cli
@@ -128,7 +129,6 @@ def test_w1_equals_the_optimal_transport_linear_programme(data, bw):
     # cube's bins (4 to 10 of them; all but 0.1 overhang 1) with the ground cost of the n-bin
     # circle. With the true unit-circle cost (centres mod 1) W1 may differ by at most the
     # overhang n bw - 1 (module docstring of legjax.cube.compare).
-    linprog = pytest.importorskip("scipy.optimize").linprog
     ctr = reduce.bin_centres(bw)
     n = len(ctr)
     _, (p, q) = data.draw(densities(n=n, count=2, bw=bw))
@@ -295,12 +295,12 @@ def network_cfg(**integrate):
 
 @pytest.fixture(scope="module")
 def network_cubes():
-    """The hexapod at dt 0.01 (the default) and 0.005, same ICs (seed 1)."""
-    return legjax.run_sweep(network_cfg()), legjax.run_sweep(network_cfg(dt=0.005))
+    """The hexapod at dt 0.01 (the default), 0.005 and 0.0025, same ICs (seed 1)."""
+    return tuple(legjax.run_sweep(network_cfg(dt=dt)) for dt in (0.01, 0.005, 0.0025))
 
 
 def test_network_cube_against_itself_is_zero_everywhere(network_cubes):
-    a, _ = network_cubes
+    a = network_cubes[0]
     d = compare.distances(a, a)
     assert d["w1"].dims == compare.NETWORK_SLICE_DIMS == ("alpha", "vbar", "leg")
     assert d.sizes == {"alpha": 1, "vbar": 2, "leg": 5}
@@ -312,19 +312,49 @@ def test_network_cube_against_itself_is_zero_everywhere(network_cubes):
     assert d.attrs["reference_leg"] == "L3" and d.attrs["network"] == "hexapod"
 
 
+def _w1_by_median(p, q, bw):
+    """Circular W1 on the n-bin circle from its closed form min_c sum |F - G - c| bw, the
+    minimum at the median c of F - G (plain numpy, not ``compare``)."""
+    diff = np.cumsum(p - q) * bw
+    return float(np.sum(np.abs(diff - np.median(diff))) * bw)
+
+
+def _per_run_change(x, y):
+    """|phase(x) - phase(y)| per run (alpha, vbar, ic, leg), on the circle."""
+    return np.abs(reduce.circ_distance(x["phase"].values, y["phase"].values))
+
+
 def test_network_dt_halved_is_close_with_the_right_dims(network_cubes, tmp_path):
-    a, b = network_cubes
+    """dt = 0.01 against 0.005 on the hexapod: bounds derived from dt, not a loose 0.5.
+    Per run, Euler's onset times are off the continuous ones by less than the per-cycle period
+    error (2 + vbar + 1/vbar) dt (tests/engine/test_simulate.py), so the phase moves by at
+    most (1 + 1/2) (2 + vbar + 1/vbar) dt / T1 between dt and dt / 2. Pairing the runs by
+    initial state is a transport plan, and binning moves a run by less than one bin, so per
+    slice W1 <= mean per-run change + bw + (n bw - 1) (the n-bin circle's overhang). Halving
+    dt again (0.0025) must shrink the per-run change (O(dt): at most 3/4 of it) and not raise
+    any slice's W1. Catches a dt-dependent bug (e.g. a step count or increment off by a
+    factor), which moves phases by many steps."""
+    a, b, c = network_cubes
     d = compare.distances(a, b)
     assert d["w1"].dims == ("alpha", "vbar", "leg")
     np.testing.assert_array_equal(d["vbar"].values, [0.5, 0.8])
     assert [str(v) for v in d["leg"].values] == ["L1", "L2", "R1", "R2", "R3"]
     w1 = d["w1"].values
-    assert np.all(np.isfinite(w1)) and np.all((w1 >= 0) & (w1 <= 0.5)), w1
-    # the same per slice as the kernel on the raw arrays
-    i = dict(alpha=0, vbar=1, leg=3)
-    assert w1[0, 1, 3] == compare.circular_w1(
-        a["density"].isel(i).values, b["density"].isel(i).values, BIN
-    )
+    vbar = a["vbar"].values[None, :, None, None]
+    t1 = 2 + 2 / vbar
+    change = _per_run_change(a, b)
+    assert np.all(change <= 1.5 * (2 + vbar + 1 / vbar) * 0.01 / t1)
+    n_bins = a.sizes["phi"]
+    bound = change.mean(axis=2) + BIN + (n_bins * BIN - 1)
+    assert np.all(np.isfinite(w1)) and np.all((w1 >= 0) & (w1 <= bound + 1e-12)), (w1, bound)
+    finer = _per_run_change(b, c)
+    assert finer.mean() <= 0.75 * change.mean(), (finer.mean(), change.mean())
+    assert np.all(compare.distances(b, c)["w1"].values <= w1 + 1e-12)
+    # every slice is W1 of its two densities (the closed form, computed here)
+    for i in np.ndindex(w1.shape):
+        sl = dict(zip(("alpha", "vbar", "leg"), i, strict=True))
+        want = _w1_by_median(a["density"].isel(sl).values, b["density"].isel(sl).values, BIN)
+        assert abs(w1[i] - want) < 1e-12, (i, w1[i], want)
     lines = compare.table(d).splitlines()
     assert lines[2].split() == ["leg", "alpha", "vbar", "w1", "l1", "overlap", "band_shift"]
     rows = lines[3:-1]  # 5 legs x 1 alpha x 2 vbar, leg in the cube's order

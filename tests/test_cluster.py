@@ -9,6 +9,7 @@ and sharded differently on the workers than here: the cubes must still be identi
 import sys
 import time
 
+import distributed
 import numpy as np
 import pytest
 
@@ -16,8 +17,6 @@ import legjax
 from legjax import cluster, config, sweep
 from legjax.cube import store
 from legjax.engine import simulate
-
-distributed = pytest.importorskip("distributed")
 
 WORKER_DEVICES = 3
 PAIR = {

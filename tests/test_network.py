@@ -14,7 +14,9 @@ from legjax.cube import reduce
 from legjax.engine import reference, simulate
 from legjax.network import HEXAPOD_LEGS
 
-PAPER = Path(__file__).resolve().parents[1].parent / "shared/paper/calvitti-beer-2000-part1.txt"
+# The caption paragraph of Fig. 2, vendored verbatim from the paper text (so the test runs on a
+# clean clone).
+CAPTION_TEXT = Path(__file__).resolve().parent / "data" / "fig2_caption.txt"
 
 # The Fig. 2 caption, typed from the paper: (mechanism, sender, receiver) -> alpha; all other
 # entries are 0. alpha_k^{A,B} is mechanism k from A to B.
@@ -56,10 +58,10 @@ def test_hexapod_tensor_is_the_fig2_caption_entry_by_entry():
     assert len(got) == 24
 
 
-@pytest.mark.skipif(not PAPER.is_file(), reason="paper text not available")
 def test_caption_table_matches_the_paper_text():
-    """The table above, re-read from the caption's own equations in the paper text."""
-    text = PAPER.read_text()
+    """The table above, re-read from the caption's own equations in the paper text
+    (tests/data/fig2_caption.txt)."""
+    text = CAPTION_TEXT.read_text()
     caption = text[text.index("Fig. 2. Asymptotic") :].split("\n", 1)[0]
     parsed = {}
     for chain in re.findall(r"\$([^$]*)\$", caption):

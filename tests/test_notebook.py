@@ -9,11 +9,10 @@ kernelspec registered elsewhere for another Python cannot be picked up.
 import re
 from pathlib import Path
 
+import nbclient
+import nbformat
 import pytest
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
-kernelspec = pytest.importorskip("ipykernel.kernelspec")
+from ipykernel import kernelspec
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "experiments" / "explore_cubes.ipynb"
 

@@ -5,8 +5,26 @@ exactly for any parameters) so that tests can hold one against the other. Sect. 
 (eqs. 8-11) substitute IAEP = 1, IPEP = -1 (D = 2); the parameter-chart boundaries keep
 IAEP, IPEP (through D) and c symbolic where the paper does.
 
-Misprints (``docs/theory.md``; each reproduced in exact rational arithmetic by
-``tests/test_paper_forms.py``) are corrected here; ``as_printed=True`` gives the printed form.
+Misprints (``docs/theory.md``, corrections 1-11) are handled in two ways, function by function:
+
+- Corrected by default, ``as_printed=True`` gives the printed form: ``eq9_sigma_r_star``
+  (correction 1), ``phi_p_star`` (2), ``discussion_phase`` (3).
+- Returned as printed, the correction named in the docstring: the multiple-stepping entry of
+  ``m2_region_boundaries`` (4: the exact boundary is D - IAEP c/(vbar+1)),
+  ``m2_iteration_boundary`` and ``m2_max_steps`` (5: off by one), the region II entry of
+  ``m1_thin_boundaries`` (10: the sign). These are the paper's curves as drawn, kept so that
+  a test can show where they fail.
+
+Every other function is the paper's form, which the exact maps confirm. The misprints are
+reproduced in exact rational arithmetic against ``legjax.theory`` by
+``tests/theory/test_returnmap.py::test_eq9_misprint_reproduced_in_rationals``,
+``tests/theory/test_returnmap.py::test_phi_p_star_misprint``,
+``tests/theory/test_returnmap.py::test_discussion_phase_misprint_is_the_rising_edge_phase``,
+``tests/theory/test_returnmap.py::test_m2_multiple_stepping_boundary_sign_misprint``,
+``tests/theory/test_returnmap.py::test_m2_iteration_boundaries_are_offset_by_one``,
+``tests/test_reproduction.py::test_m1_region_ii_thin_boundaries_and_the_sign_misprint`` and
+``tests/test_reproduction.py::test_m2_thin_boundaries`` (11: the piece counts, not a curve);
+``tests/theory/test_paper.py::test_paper_module_cites_existing_tests`` keeps this list real.
 Arguments may be floats, numpy arrays (eqs. 8-11: ``x`` or ``phi``) or ``Fraction``.
 """
 
@@ -141,7 +159,10 @@ def m1_max_steps(vbar, a1, D=2) -> int:
 
 
 def m1_thin_boundaries(vbar, n: int, D=2) -> dict[str, float]:
-    """Thin gray boundaries of Fig. 4A (number of pieces of Sigma_r*), region I and II."""
+    """Thin gray boundaries of Fig. 4A (number of pieces of Sigma_r*), region I and II, as
+    printed. Correction 10: the first region II curve holds with a plus sign,
+    +D(1 - vbar - vbar^2)/((n-1)(vbar^2 + vbar)); the printed one is positive, outside the
+    chart, everywhere right of the triple point."""
     return {
         "I: -D vbar/((n-1) vbar + n)": -D * vbar / ((n - 1) * vbar + n),
         "II: -D(1-vbar-vbar^2)/((n-1)(vbar^2+vbar))": (
@@ -152,7 +173,9 @@ def m1_thin_boundaries(vbar, n: int, D=2) -> dict[str, float]:
 
 
 def m2_region_boundaries(vbar, D=2, iaep=1.0, c=0.1) -> dict[str, float]:
-    """Black curves of Fig. 5A and the multiple-stepping boundary (sect. 4)."""
+    """Black curves of Fig. 5A and the multiple-stepping boundary (sect. 4), as printed.
+    Correction 4: multiple stepping starts at D - IAEP c/(vbar+1); the printed
+    D + IAEP c/(vbar+1) lies above D, where the PEP is above the AEP."""
     return {
         "D(1-vbar)": D * (1 - vbar),
         "D(1-vbar)-IAEP c": D * (1 - vbar) - iaep * c,
@@ -161,17 +184,21 @@ def m2_region_boundaries(vbar, D=2, iaep=1.0, c=0.1) -> dict[str, float]:
 
 
 def m2_iteration_boundary(vbar, n: int, iaep=1.0, c=0.1):
-    """n-th thick gray boundary of Fig. 5A counting from the top: IAEP c/((n+1) vbar + n)."""
+    """n-th thick gray boundary of Fig. 5A counting from the top, as printed:
+    IAEP c/((n+1) vbar + n). Correction 5: it separates Sigma^(n+1) from Sigma^(n+2); the
+    exact n-th boundary is IAEP c/(n vbar + n - 1), this formula at n - 1."""
     return iaep * c / ((n + 1) * vbar + n)
 
 
 def m2_thin_boundary(vbar, n: int, iaep=1.0, c=0.1):
-    """Thin gray boundaries of Fig. 5A: IAEP c/(n (vbar + 1))."""
+    """Thin gray boundaries of Fig. 5A: IAEP c/(n (vbar + 1)) (in the right places; correction
+    11 is about the piece counts on either side: 2n+4 | 2n+3, printed 2n+2 | 2n+1)."""
     return iaep * c / (n * (vbar + 1))
 
 
 def m2_max_steps(vbar, a2, iaep=1.0, c=0.1) -> int:
-    """Steps to reach the asymptotic phase: ceil((IAEP c - a2 vbar)/(a2 (vbar + 1)))."""
+    """Steps to reach the asymptotic phase as printed: ceil((IAEP c - a2 vbar)/(a2 (vbar + 1))).
+    Correction 5: the exact maps need one more (this + 1)."""
     return math.ceil((iaep * c - a2 * vbar) / (a2 * (vbar + 1)))
 
 

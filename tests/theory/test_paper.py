@@ -87,3 +87,23 @@ def test_m1_deviation_from_eq10_shrinks_with_dt():
         worst[dt] = np.abs(d).max()
     assert worst[0.01] > 0
     assert worst[0.001] <= 0.25 * worst[0.01]
+
+
+def test_paper_module_cites_existing_tests():
+    """Every ``tests/file.py::test_name`` that ``legjax.theory.paper`` cites is a test function
+    in that file (a renamed or deleted test breaks this, not silently the docstring), and each
+    function the docstring lists as corrected by default has an ``as_printed`` switch."""
+    import ast
+    import inspect
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    text = inspect.getsource(paper)
+    cited = set(re.findall(r"tests/((?:\w+/)?test_\w+\.py)::(test_\w+)", text))
+    assert len(cited) >= 7
+    for file, name in cited:
+        tree = ast.parse((root / "tests" / file).read_text())
+        assert name in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}, name
+    for fn in (paper.eq9_sigma_r_star, paper.phi_p_star, paper.discussion_phase):
+        assert "as_printed" in inspect.signature(fn).parameters, fn.__name__

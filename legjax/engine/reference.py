@@ -9,6 +9,13 @@ It is used
 * as the benchmark baseline: it is vectorised over runs with a single Python loop
   over steps, preallocated buffers and in-place ufuncs.
 
+It builds its own inputs from a config's numbers (``pair_inputs``, ``pair_grid_inputs``,
+``network_inputs``: speeds, couplings, the seeded initial states), so that a bug in the JAX
+side's grid building (``simulate.pair_grid`` / ``network_grid``, ``legjax.network``) shows up
+as a mismatch instead of being fed to both sides. ``run`` is the spec's four steps
+(``_mechanisms``, ``_peps``, ``_switch_and_move``) and its streaming statistics
+(``_chatter``, ``_phase_step``, ``_results``).
+
 Internally the state is stored leg-major, ``(L, runs)``, so that every leg's row is
 contiguous and the full state can be processed by one ufunc call on a flat view.
 """

@@ -3,21 +3,20 @@
 import jax
 import numpy as np
 import pytest
-from conftest import small_cfg
+from conftest import ref_pair_inputs, small_cfg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from legjax.cube import reduce
 from legjax.engine import reference, simulate
 from legjax.engine.model import LegState, StepParams
 
 
-def _ref_inputs(state, params):
-    return dict(x0=state.x, prot0=state.prot, dxp=params.dxp, dxr=params.dxr, alpha=params.alpha)
-
-
 @pytest.mark.parametrize("mechanism, alpha", [(1, -0.6), (2, 0.25), (3, 0.5), (2, 2.5), (3, 1.9)])
 def test_onset_steps_equal_numpy_baseline(mechanism, alpha):
-    """float64 onset step indices of every leg equal the numpy baseline's, run by run.
+    """float64 onset step indices of every leg equal the numpy baseline's, run by run, the
+    baseline building its own inputs from the config (``reference.pair_grid_inputs``): catches
+    a step or a grid-building bug on either side.
 
     (2, 2.5) chatters (PEP above AEP), (3, 1.9) lies in M3's complex regions II/III."""
     cfg = small_cfg(
@@ -29,7 +28,7 @@ def test_onset_steps_equal_numpy_baseline(mechanism, alpha):
     n = cfg.n_transient + cfg.n_window
     ours = simulate.onset_steps(state, params, n, max_onsets=400)
     ref = reference.run(
-        **_ref_inputs(state, params), n_transient=cfg.n_transient, n_window=cfg.n_window,
+        **ref_pair_inputs(cfg), n_transient=cfg.n_transient, n_window=cfg.n_window,
         record_onsets=400,
     )  # fmt: skip
     assert (ours >= 0).sum() > 100 * len(ours) // 10  # the runs really step
@@ -38,7 +37,8 @@ def test_onset_steps_equal_numpy_baseline(mechanism, alpha):
 
 @pytest.mark.parametrize("mechanism, alpha", [(1, -0.6), (2, 0.25), (3, 0.5), (2, 2.5), (3, 1.9)])
 def test_streamed_statistics_equal_numpy_baseline(mechanism, alpha):
-    """The production scan's streamed statistics (bit-history decoding) equal the baseline's."""
+    """The production scan's streamed statistics (bit-history decoding) equal the baseline's
+    (on the baseline's own inputs)."""
     cfg = small_cfg(
         network={"mechanism": mechanism},
         sweep={"vbar": [0.12, 0.4, 0.7, 1.0], "alpha": [alpha], "ic": {"num": 13}},
@@ -47,7 +47,7 @@ def test_streamed_statistics_equal_numpy_baseline(mechanism, alpha):
     state, params, _ = simulate.pair_grid(cfg)
     kw = dict(n_transient=cfg.n_transient, n_window=cfg.n_window)
     ours = simulate.run_chunks(state, params, chunk_size=10**6, **kw)
-    ref = reference.run(**_ref_inputs(state, params), record_onsets=2000, **kw)
+    ref = reference.run(**ref_pair_inputs(cfg), record_onsets=2000, **kw)
     for name in ("cycles", "undefined", "chatter"):
         np.testing.assert_array_equal(ours[name], ref[name], err_msg=name)
     np.testing.assert_allclose(ours["phase"], ref["phase"], atol=1e-12, equal_nan=True)
@@ -111,11 +111,18 @@ def test_uncoupled_euler_period_error_shrinks_linearly_with_dt():
     assert mean[0.0025] / 0.0025 < 3 * mean[0.01] / 0.01
 
 
-@pytest.mark.parametrize("s", [2.0, 4.0, 0.5])
+@pytest.mark.parametrize("s", [2.3, 5.3])
 @pytest.mark.parametrize("mechanism, alpha", [(1, -0.6), (2, 0.25), (3, 0.5)])
-def test_time_rescaling_leaves_onset_steps_unchanged(s, mechanism, alpha):
-    """v_p -> s v_p with dt, transient, window -> /s (s a power of two, so dxp and dxr are the
-    same floats): every onset step index, hence every phase, is unchanged."""
+def test_time_rescaling_moves_phases_by_less_than_a_step(s, mechanism, alpha):
+    """v_p -> s v_p with dt, transient, window -> /s is a change of time unit, so the model's
+    phases are unchanged; Euler's are not exactly, because dxr = (-vbar s v_p)(dt / s) is a
+    different float (s is chosen so that it differs in every run: asserted). A threshold
+    within rounding of the step lattice can then be crossed one step earlier or later, which
+    moves each of a cycle's three onset steps (L1's two, L2's one) by at most one step:
+    phi = a / b with |da|, |db| <= 2 changes by at most 4 / (b - 2), and b >= N - 1 steps,
+    N = floor(T1 / dt). The circular mean of unit vectors each turned by at most e turns by at
+    most e / R (R the resultant). Catches a rescaling bug (dt, vp or step counts used
+    inconsistently), which moves phases by many steps."""
     base = dict(network={"mechanism": mechanism}, sweep={"alpha": [alpha]})
     a = small_cfg(**base)
     b = small_cfg(
@@ -124,15 +131,17 @@ def test_time_rescaling_leaves_onset_steps_unchanged(s, mechanism, alpha):
         **base,
     )
     assert (a.n_transient, a.n_window) == (b.n_transient, b.n_window)
-    sa, pa, _ = simulate.pair_grid(a)
+    sa, pa, shape = simulate.pair_grid(a)
     sb, pb, _ = simulate.pair_grid(b)
-    n = a.n_transient + a.n_window
-    oa = simulate.onset_steps(sa, pa, n, 64)
-    np.testing.assert_array_equal(oa, simulate.onset_steps(sb, pb, n, 64))
-    assert (oa >= 0).sum() > 0
+    assert np.all(pa.dxr != pb.dxr)  # the rescaled run really has other floats
     kw = dict(n_transient=a.n_transient, n_window=a.n_window, chunk_size=4096)
     ra, rb = simulate.run_chunks(sa, pa, **kw), simulate.run_chunks(sb, pb, **kw)
-    np.testing.assert_array_equal(ra["phase"], rb["phase"])
+    vbar = np.broadcast_to(np.asarray(a.vbar)[None, None, :, None], shape).reshape(-1, 1)
+    n_cycle = np.floor((a.D / a.vp + a.D / (vbar * a.vp)) / a.dt)
+    bound = 4 / ((n_cycle - 3) * ra["resultant"])
+    assert np.all(np.isfinite(ra["phase"]))
+    assert np.all(np.abs(reduce.circ_distance(ra["phase"], rb["phase"])) <= bound)
+    assert np.all(np.abs(ra["cycles"] - rb["cycles"]) <= 1)
 
 
 @pytest.mark.parametrize("mechanism", [1, 2, 3])

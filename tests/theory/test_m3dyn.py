@@ -202,6 +202,9 @@ def test_bifurcation_dataset_and_crossings(tmp_path):
     # exactly near the reported crossings (a 301-point scan) and across each of them.
     (c1, n1), (c2, n2) = m3dyn.crossings(ds)
     assert n1 == "4 vbar/(vbar^2+1)" and n2 == "2 vbar"
+    # the closed-form roots of the boundary equations at alpha3 = 0.5, solved by hand:
+    # 4 v / (v^2 + 1) = 1/2 -> v = 4 - sqrt(15); 2 v = 1/2 -> v = 0.25 (docs/reproduction.md)
+    assert abs(c1 - (4 - np.sqrt(15))) < 1e-6 and abs(c2 - 0.25) < 1e-6
     g = np.linspace(0.05, 0.35, 301)
     forms = [_form(3, x, 0.5) for x in g]
     changes = [i for i in range(len(g) - 1) if forms[i] != forms[i + 1]]

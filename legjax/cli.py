@@ -290,9 +290,12 @@ def _info(args) -> int:
             print(f"  {name}: {len(v)} values" + (f", {v[0]} .. {v[-1]}" if len(v) else ""))
     print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
     if "status" in ds:
-        st = ds["status"].values
-        print("status: " + ", ".join(f"{n} {int((st == k).sum())}"
-                                     for k, n in enumerate(reduce.STATUS)))  # fmt: skip
+        st = ds["status"]
+        # each cube's own flags (a chart's statuses are not a sweep's)
+        names = st.attrs.get("flag_meanings", " ".join(reduce.STATUS)).split()
+        vals = st.attrs.get("flag_values", range(len(names)))
+        print("status: " + ", ".join(f"{n} {int((st.values == k).sum())}"
+                                     for k, n in zip(vals, names, strict=True)))  # fmt: skip
     for k, v in ds.attrs.items():
         if k not in ("config", "network_toml"):
             print(f"  {k}: {v}")

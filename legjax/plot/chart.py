@@ -3,23 +3,27 @@
 ``plot_chart(ds, out)`` writes one PNG with
 
 A. the chart: vbar across, alpha up (the paper's orientation: for M1 the n-th thick gray
-   boundary counts "from the bottom", alpha1 <= 0; for M2 "from the top"), the regions of
-   equal ``signature`` (equal form of Sigma_r and Sigma_p) in categorical colours, adjacent
-   regions never sharing one; at the centroid of every sizeable area of equal (iterations,
-   pieces of Sigma_r*) the label ``iterations/pieces`` (the two numbers of Figs. 4A / 5A;
-   "lim", "per", "none", "chat" where the iterations are not finite); hatching where some
-   start ends periodic (xx), unconverged after n_max cycles (//) or chattering (\\\\); the
-   multiple-stepping area outlined (red dashes); and the closed-form boundaries of
-   ``legjax.theory.boundaries.curves`` (the formulas of
-   ``legjax.theory.paper``), each within its domain:
-   black = region boundaries, thick gray = iteration boundaries, thin gray = piece-count
-   boundaries, dash-dot = the printed multiple-stepping boundary, red dotted = the exact
-   counterparts found by ``legjax.theory.boundaries`` where they differ from the printed ones;
+   boundary counts "from the bottom", alpha1 <= 0; for M2 "from the top"), the paper's
+   regions as its text counts them (``paper_regions``: M1's five regions I-V of the form of
+   Sigma_r, M2's three and M3's three, I-III), one colour each and labelled with its Roman
+   numeral; M3's regions II and III dark gray and M2's transient multiple stepping light gray,
+   as in Figs. 6A and 5A. The finer subdivisions are drawn inside the regions, not as regions
+   of their own: the closed-form boundaries of ``legjax.theory.boundaries.curves`` (the
+   formulas of ``legjax.theory.paper``), each within its domain, in the paper's style
+   (black = region boundaries, thick gray = iteration boundaries, thin gray = piece-count
+   boundaries; dash-dot = the printed multiple-stepping boundary; red dotted = the exact
+   counterparts found by ``legjax.theory.boundaries`` where they differ from the printed
+   ones), and at the centroid of every sizeable area of equal (iterations, pieces of
+   Sigma_r*) the label ``iterations/pieces`` (the two numbers of Figs. 4A / 5A; "lim", "per",
+   "none", "chat" where the iterations are not finite); hatching where some start ends
+   unconverged after n_max cycles (//), chattering (\\\\) or periodic (xx, outside M3's dark
+   gray regions, which are periodic throughout);
 B. the iterations to reach Sigma* as an image with contour lines between the counts, cells
    without a finite count coloured by status (limit, periodic, none, chatter);
-C. beside them, Sigma_r* and Sigma_p* (``theory.asymptotic``) at 2-3 sample points (numbered
-   on the charts; default one per main region), drawn like Fig. 3C (``figures.map_segments``:
-   gray = image protracting, black = retracting, dashed = not converged).
+C. beside them, Sigma_r* and Sigma_p* (``theory.asymptotic``) at sample points (numbered on
+   the charts; default one per region, ``DEFAULT_POINTS``), drawn like Fig. 3C
+   (``figures.map_segments``: gray = image protracting, black = retracting, dashed = not
+   converged).
 
 matplotlib is imported lazily (Agg backend).
 """
@@ -27,19 +31,25 @@ matplotlib is imported lazily (Agg backend).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from legjax.plot.density import _edges
 from legjax.theory import boundaries
 
-# one point per main region of each chart (Figs. 4A-6A): M1 I, II and below -D vbar /
-# -D/(vbar+1); M2 III, II, I; M3 I, II, III
+# one point per region of each chart (Figs. 4A-6A), in the order of ``paper_regions``:
+# M1 I-V, M2 I-III, M3 I-III
 DEFAULT_POINTS = {
-    1: [(0.3, -0.3), (0.9, -0.5), (0.85, -1.5)],
-    2: [(0.5, 0.25), (0.7, 0.55), (0.5, 1.5)],
+    1: [(0.3, -0.3), (0.9, -0.5), (0.85, -1.5), (0.9, -1.9), (0.3, -1.2)],
+    2: [(0.5, 1.5), (0.7, 0.55), (0.5, 0.25)],
     3: [(0.9, 0.5), (0.3, 0.8), (0.15, 1.2)],
 }
+ROMAN = ("I", "II", "III", "IV", "V")
+# light colours for the analysed regions, the paper's dark gray for M3's II and III
+_REGION_COLORS = ("#cfe3f5", "#fde0b6", "#d4ecc9", "#f3cde3", "#e2dcf3")
+_DARK_GRAY = ("0.50", "0.40")
+_LIGHT_GRAY = "0.86"
 _STATUS_ABBR = {1: "lim", 2: "per", 3: "none", 4: "chat"}
 _STATUS_COLORS = {1: "#cfe3f5", 2: "#f8c99b", 3: "#bdbdbd", 4: "#f4a6a6"}
 _HATCH = {2: ("xx", "periodic orbit"), 3: ("//", "none (not converged)"), 4: ("\\\\", "chatter")}
@@ -196,9 +206,11 @@ def _maps_panel(ax_r, ax_p, ds, k, v, a) -> None:
         ax.set_aspect("equal", adjustable="box")
         ax.tick_params(labelsize=6)
         status = sorted({p.status for p in m.pieces})
-        ax.set_title(rf"{k}: $\Sigma^*_{sub}$  ({len(m)} pieces, {'/'.join(status)})",
+        where = rf"{k}: $\bar v$={v:g}, $\alpha_{mech}$={a:g}" if sub == "r" else ""
+        ax.set_title(f"{where}\n" + rf"$\Sigma^*_{sub}$ ({len(m)} pieces, {'/'.join(status)})",
                      fontsize=7, loc="left")  # fmt: skip
-    ax_r.set_ylabel(rf"$\bar v$={v:g}, $\alpha_{mech}$={a:g}", fontsize=7)
+        ax.set_xlabel("start position x", fontsize=6)
+        ax.set_ylabel(rf"$\Sigma^*_{sub}(x)$", fontsize=6, labelpad=1)
 
 
 def _points(ds, points) -> list[tuple[float, float]]:
@@ -211,12 +223,206 @@ def _points(ds, points) -> list[tuple[float, float]]:
     return inside or [(float(np.median(vb)), float(np.median(al)))]
 
 
+def paper_regions(mechanism: int, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1):
+    """Region index (0 = I, 1 = II, ...) of each (vbar, alpha) as the paper's text counts the
+    regions, from its black boundaries (``legjax.theory.paper``), and the regions' names.
+
+    M1 (Sect. 3, five regions of Sigma_r's form; the triple point at vbar = g = (sqrt5-1)/2):
+    I above -D vbar and D(1-1/vbar); II between D(1-1/vbar) and -D/(vbar+1) (eq. 8's domain);
+    III between -D/(vbar+1) and -D vbar; IV below -D vbar right of g; V below -D vbar left
+    of g (the vertical ray vbar = g is the fifth ray from the triple point, found by the
+    computation, ``docs/chart.md``). The text names only I and II; III-V are numbered here
+    clockwise from II. M2 (Sect. 4): I above D(1-vbar), II down to D(1-vbar) - IAEP c, III
+    below ("infinite sequences of boundaries in region III"). M3 (Sect. 5): I below 2 vbar,
+    II up to 4 vbar/(vbar^2+1), III above. Broadcasts vbar against alpha; int array.
+    """
+    D = abs(iaep - ipep)
+    v, a = np.broadcast_arrays(np.asarray(vbar, float), np.asarray(alpha, float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if mechanism == 1:
+            g = (np.sqrt(5.0) - 1) / 2
+            above_dv = a > -D * v
+            conds = [above_dv & ((v <= g) | (a > D * (1 - 1 / v))),
+                     (v > g) & (a > -D / (v + 1)), (v > g) & above_dv, v > g]  # fmt: skip
+            names = ["I", "II", "III", "IV", "V"]
+        elif mechanism == 2:
+            conds = [a >= D * (1 - v), a >= D * (1 - v) - iaep * c]
+            names = ["I", "II", "III"]
+        elif mechanism == 3:
+            conds = [a < 2 * v, a < 4 * v / (v**2 + 1)]
+            names = ["I", "II", "III"]
+        else:
+            raise ValueError(f"mechanism must be 1, 2 or 3, got {mechanism!r}")
+    return np.select(conds, np.arange(len(conds)), len(conds)).astype(np.int64), names
+
+
+def _region_color(mech: int, k: int):
+    """The colour of region k: M3's II and III are the paper's dark gray (Fig. 6A)."""
+    return _DARK_GRAY[k - 1] if mech == 3 and k >= 1 else _REGION_COLORS[k]
+
+
+def _fine_grid(ve: np.ndarray, ae: np.ndarray, num: int = 500):
+    """Cell centres of a ``num`` x ``num`` grid over the chart's extent (geometric in alpha
+    where the chart's alpha axis is), on which the closed-form regions are drawn smoothly."""
+    v = np.linspace(ve[0], ve[-1], num + 1)
+    same_sign = ae[0] * ae[-1] > 0
+    a = np.geomspace(ae[0], ae[-1], num + 1) if same_sign and len(ae) > 2 and not np.allclose(
+        np.diff(ae), ae[1] - ae[0]) else np.linspace(ae[0], ae[-1], num + 1)  # fmt: skip
+    return v, a, 0.5 * (v[1:] + v[:-1]), 0.5 * (a[1:] + a[:-1])
+
+
+def _numeral_spots(regions: np.ndarray) -> dict[int, tuple[tuple[int, int], float]]:
+    """Per region: the (vbar index, alpha index) deepest inside it (farthest from its edge and
+    from the chart's frame), where its numeral is written, and that depth as a fraction of
+    the grid (a thin band gets its numeral beside it, with an arrow)."""
+    from scipy import ndimage
+
+    spots = {}
+    for k in np.unique(regions[regions >= 0]):
+        mask = np.pad(regions == k, 1)  # the frame counts as an edge
+        depth = ndimage.distance_transform_edt(mask)[1:-1, 1:-1]
+        # of the nearly deepest cells (a band's whole middle line), the most central one
+        ii, jj = np.nonzero(depth >= 0.9 * depth.max())
+        m = int(np.argmin((ii - ii.mean()) ** 2 + (jj - jj.mean()) ** 2))
+        at = (ii[m], jj[m])
+        spots[int(k)] = (at, float(depth[at]) / min(regions.shape))
+    return spots
+
+
+class _Chart(NamedTuple):
+    """What every panel of ``plot_chart`` needs, computed once (arrays (vbar, alpha))."""
+
+    ds: object  # the chart Dataset, sorted by vbar and alpha
+    mech: int
+    vb: np.ndarray
+    al: np.ndarray
+    ve: np.ndarray  # cell edges in vbar
+    regions: np.ndarray  # paper_regions index
+    names: list
+    curves: list  # legjax.theory.boundaries.Curve
+    pts: list  # sample points [(vbar, alpha)]
+    status: np.ndarray
+    it: np.ndarray
+    ms: np.ndarray
+
+
+def _prepare(ds, points, derived: bool, n_iter: int, n_thin: int) -> _Chart:
+    ds = ds.sortby("vbar").sortby("alpha")
+    mech = int(ds.attrs.get("mechanism", 1))
+    geom = {k: float(ds.attrs[k]) for k in ("iaep", "ipep", "c") if k in ds.attrs}
+    vb, al = ds["vbar"].values.astype(float), ds["alpha"].values.astype(float)
+    regions, names = paper_regions(mech, vb[:, None], al[None, :], **geom)
+    t = ds.transpose("vbar", "alpha", ...)
+    cl = list(boundaries.curves(mech, **geom, n_iter=n_iter, n_thin=n_thin, derived=derived))
+    return _Chart(ds, mech, vb, al, _edges(vb), regions, names, cl, _points(ds, points),
+                  t["status"].values, t["iterations"].values,
+                  t["multiple_stepping"].values)  # fmt: skip
+
+
+def _draw_regions(ax, ch: _Chart, ae, legend: dict) -> None:
+    """Panel A's background: one colour per paper region (closed forms, drawn on a fine
+    grid), the paper's not-analysed zones gray, the status hatching, the computed
+    multiple-stepping outline and the regions' numerals."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    geom = {k: float(ch.ds.attrs[k]) for k in ("iaep", "ipep", "c") if k in ch.ds.attrs}
+    fv, fa, cv, ca = _fine_grid(ch.ve, ae)
+    fine, _ = paper_regions(ch.mech, cv[:, None], ca[None, :], **geom)
+    cols = [_region_color(ch.mech, k) for k in range(len(ch.names))]
+    ax.pcolormesh(fv, fa, fine.T, cmap=ListedColormap(cols), vmin=-0.5,
+                  vmax=len(cols) - 0.5, shading="flat", rasterized=True)  # fmt: skip
+    for k in sorted(int(k) for k in np.unique(fine)):
+        legend[f"region {ch.names[k]}"] = Patch(facecolor=cols[k], edgecolor="0.3", lw=0.5)
+    top = np.zeros(fine.shape, bool)
+    if ch.mech == 2:  # Fig. 5A's light gray top: transient multiple stepping, not analysed
+        top = boundaries.unanalysed(2, cv[:, None], ca[None, :], **geom)
+        ax.pcolormesh(fv, fa, np.where(top, 1.0, np.nan).T, cmap=ListedColormap([_LIGHT_GRAY]),
+                      shading="flat", rasterized=True)  # fmt: skip
+        legend["multiple stepping, chatter (not analysed)"] = Patch(facecolor=_LIGHT_GRAY)
+    two_d = len(ch.vb) > 1 and len(ch.al) > 1
+    dark = (ch.regions >= 1) if ch.mech == 3 else np.zeros_like(ch.ms)
+    for s, (hatch, what) in _HATCH.items():
+        mask = (ch.status == s) & ~(dark if s == 2 else np.zeros_like(dark))
+        if mask.any() and two_d:
+            ax.contourf(ch.vb, ch.al, mask.T.astype(float), levels=[0.5, 1.5], colors="none",
+                        hatches=[hatch], zorder=2)  # fmt: skip
+            legend[what] = Patch(facecolor="none", edgecolor="0.25", hatch=hatch, lw=0)
+    if ch.mech != 2 and ch.ms.any() and not ch.ms.all() and two_d:
+        ax.contour(ch.vb, ch.al, ch.ms.T.astype(float), levels=[0.5], colors="C3",
+                   linewidths=1.4, linestyles="--", zorder=8)  # fmt: skip
+        legend["multiple stepping (computed)"] = plt.Line2D([], [], color="C3", ls="--")
+    for k, ((i, j), depth) in _numeral_spots(np.where(top, -1, fine)).items():
+        kw = dict(fontsize=15, fontweight="bold", family="serif", ha="center", va="center",
+                  zorder=12, color="white" if ch.mech == 3 and k >= 1 else "k")  # fmt: skip
+        if depth >= 0.03:
+            ax.text(cv[i], ca[j], ch.names[k], **kw)
+        else:  # a thin band (M2's II): the numeral beside it
+            ax.annotate(ch.names[k], (cv[i], ca[j]), xytext=(22, 22), textcoords="offset points",
+                        arrowprops=dict(arrowstyle="-", color="k", lw=0.8), **kw)  # fmt: skip
+
+
+def _draw_labels(ax, ds) -> None:
+    """The iterations/pieces labels of Figs. 4A / 5A, inside the regions."""
+    for v, a, txt in _labels(ds):
+        ax.text(v, a, txt, fontsize=6.5, ha="center", va="center", zorder=9,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.6))  # fmt: skip
+
+
+def _draw_iterations(fig, ax, ch: _Chart, ae, legend: dict) -> None:
+    """Panel B: log-scaled iteration counts, white contours between the counts, the cells
+    without a finite count coloured by status; the region and iteration boundaries."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    fin = np.where(ch.it >= 0, ch.it, np.nan).astype(float)
+    top = max(2.0, float(np.nanmax(fin)) if np.isfinite(fin).any() else 2.0)
+    mesh = ax.pcolormesh(ch.ve, ae, np.log1p(fin).T, cmap="viridis", vmin=0,
+                         vmax=np.log1p(top), shading="flat", rasterized=True)  # fmt: skip
+    for s, c in _STATUS_COLORS.items():
+        mask = (ch.it < 0) & (ch.status == s)
+        if mask.any():
+            ax.pcolormesh(ch.ve, ae, np.where(mask, 1.0, np.nan).T, cmap=ListedColormap([c]),
+                          shading="flat", rasterized=True)  # fmt: skip
+            legend.setdefault(f"no finite count: {_STATUS_ABBR[s]}",
+                              Patch(facecolor=c, edgecolor="none"))  # fmt: skip
+    if len(ch.vb) > 1 and len(ch.al) > 1 and np.isfinite(fin).any():
+        lv = np.arange(1, min(int(top), 40)) + 0.5
+        ax.contour(ch.vb, ch.al, np.nan_to_num(fin, nan=-1).T, levels=lv, colors="w",
+                   linewidths=0.5)  # fmt: skip
+    _overlay(ax, ch.ds, [cv for cv in ch.curves if cv.family in ("iteration", "region")],
+             legend=legend)  # fmt: skip
+    cb = fig.colorbar(mesh, ax=ax, shrink=0.6, pad=0.01)
+    ticks = [n for n in (0, 1, 2, 3, 5, 10, 20, 30, 60, 100, 200) if n <= top]
+    cb.set_ticks(np.log1p(ticks))
+    cb.set_ticklabels([str(n) for n in ticks])
+    cb.set_label("iterations to reach $\\Sigma^*$", fontsize=8)
+    ax.set_title("B  iterations to reach $\\Sigma^*$\n(white contours between counts)",
+                 fontsize=9, loc="left")  # fmt: skip
+
+
+def _frame(ax, ch: _Chart, ae) -> None:
+    """Limits, the vbar label and the numbered sample points of panels A and B."""
+    ax.set_xlim(ch.ve[0], ch.ve[-1])
+    ax.set_ylim(ae[0], ae[-1])
+    ax.set_xlabel(r"normalized speed $\bar v = |v_r|/v_p$")
+    for k, (v, a) in enumerate(ch.pts, 1):
+        ax.plot(v, a, "o", ms=9, mfc="white", mec="k", zorder=10)
+        ax.text(v, a, str(k), fontsize=7, ha="center", va="center", zorder=11)
+
+
+def _region_of(ch: _Chart, v: float, a: float) -> str:
+    geom = {k: float(ch.ds.attrs[k]) for k in ("iaep", "ipep", "c") if k in ch.ds.attrs}
+    return ch.names[int(paper_regions(ch.mech, v, a, **geom)[0][()])]
+
+
 def plot_chart(ds, out, *, points=None, derived: bool = True, n_iter: int = 8,
                n_thin: int = 5) -> Path:  # fmt: skip
     """Draw chart Dataset ``ds`` (panels A-C of the module docstring) to the PNG ``out``.
 
     points: [(vbar, alpha), ...] where Sigma_r* and Sigma_p* are drawn (default: one per
-    main region, ``DEFAULT_POINTS``, those inside the chart). derived: also draw the exact
+    region, ``DEFAULT_POINTS``, those inside the chart). derived: also draw the exact
     counterparts of misprinted boundaries (red dotted). n_iter / n_thin: how many curves of
     the infinite thick / thin gray families. Returns the Path written.
     """
@@ -224,112 +430,33 @@ def plot_chart(ds, out, *, points=None, derived: bool = True, n_iter: int = 8,
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
 
-    ds = ds.sortby("vbar").sortby("alpha")
-    mech = int(ds.attrs.get("mechanism", 1))
-    geom = {k: float(ds.attrs[k]) for k in ("iaep", "ipep", "c") if k in ds.attrs}
-    vb, al = ds["vbar"].values.astype(float), ds["alpha"].values.astype(float)
-    ve = _edges(vb)
-    t = ds.transpose("vbar", "alpha", ...)
-    labels, names = boundaries.region_labels(ds)
-    pal = _palette()
-    col = region_colors(labels, len(pal))
-    pts = _points(ds, points)
-    cl = [cv for cv in boundaries.curves(mech, **geom, n_iter=n_iter, n_thin=n_thin,
-                                         derived=derived)]  # fmt: skip
-    status = t["status"].values
-    it = t["iterations"].values
-    ms = t["multiple_stepping"].values
-    nrows = max(len(pts), 2)
+    ch = _prepare(ds, points, derived, n_iter, n_thin)
+    nrows = max(len(ch.pts), 2)
     with plt.rc_context({"hatch.color": "0.25", "hatch.linewidth": 0.6}):
-        fig = plt.figure(figsize=(17.0, 7.8), layout="constrained")
+        fig = plt.figure(figsize=(17.0, max(7.8, 1.7 * nrows + 1.8)), layout="constrained")
         gs = fig.add_gridspec(nrows, 4, width_ratios=[3.0, 3.0, 1.05, 1.05])
         ax_a = fig.add_subplot(gs[:, 0])
         ax_b = fig.add_subplot(gs[:, 1], sharex=ax_a, sharey=ax_a)
-        ae = _scale(ax_a, al)
-        # A: regions
-        cmap = ListedColormap(pal)
-        norm = BoundaryNorm(np.arange(len(pal) + 1) - 0.5, len(pal))
-        ax_a.pcolormesh(ve, ae, col[labels].T, cmap=cmap, norm=norm, shading="flat",
-                        rasterized=True)  # fmt: skip
+        ae = _scale(ax_a, ch.al)
         legend: dict = {}
-        two_d = len(vb) > 1 and len(al) > 1
-        for s, (hatch, what) in _HATCH.items():
-            mask = status == s
-            if mask.any() and two_d:
-                ax_a.contourf(vb, al, mask.T.astype(float), levels=[0.5, 1.5], colors="none",
-                              hatches=[hatch])  # fmt: skip
-                legend[what] = Patch(facecolor="none", edgecolor="0.25", hatch=hatch, lw=0)
-        if ms.any() and not ms.all() and two_d:
-            ax_a.contour(vb, al, ms.T.astype(float), levels=[0.5], colors="C3", linewidths=1.4,
-                         linestyles="--", zorder=8)  # fmt: skip
-            legend["multiple stepping (computed)"] = plt.Line2D([], [], color="C3", ls="--")
-        elif ms.all():
-            legend["multiple stepping everywhere"] = Patch(facecolor="none", edgecolor="none")
-        _overlay(ax_a, ds, cl, legend=legend)
-        for v, a, txt in _labels(ds):
-            ax_a.text(
-                v,
-                a,
-                txt,
-                fontsize=6.5,
-                ha="center",
-                va="center",
-                zorder=9,
-                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.6),
-            )
-        ax_a.set_title(f"A  M{mech}: {len(names)} regions (form of $\\Sigma_r$, $\\Sigma_p$)\n"
-                       "labels: iterations / pieces of $\\Sigma_r^*$", fontsize=9,
-                       loc="left")  # fmt: skip
-        # B: iterations
-        fin = np.where(it >= 0, it, np.nan).astype(float)
-        top = max(2.0, float(np.nanmax(fin)) if np.isfinite(fin).any() else 2.0)
-        mesh = ax_b.pcolormesh(ve, ae, np.log1p(fin).T, cmap="viridis", vmin=0,
-                               vmax=np.log1p(top), shading="flat", rasterized=True)  # fmt: skip
-        for s, c in _STATUS_COLORS.items():
-            mask = (it < 0) & (status == s)
-            if mask.any():
-                ax_b.pcolormesh(
-                    ve,
-                    ae,
-                    np.where(mask, 1.0, np.nan).T,
-                    cmap=ListedColormap([c]),
-                    shading="flat",
-                    rasterized=True,
-                )
-                legend.setdefault(f"no finite count: {_STATUS_ABBR[s]}",
-                                  Patch(facecolor=c, edgecolor="none"))  # fmt: skip
-        if two_d and np.isfinite(fin).any():
-            lv = np.arange(1, min(int(top), 40)) + 0.5
-            ax_b.contour(vb, al, np.nan_to_num(fin, nan=-1).T, levels=lv, colors="w",
-                         linewidths=0.5)  # fmt: skip
-        _overlay(ax_b, ds, [cv for cv in cl if cv.family in ("iteration", "region")],
-                 legend=legend)  # fmt: skip
-        cb = fig.colorbar(mesh, ax=ax_b, shrink=0.6, pad=0.01)
-        ticks = [n for n in (0, 1, 2, 3, 5, 10, 20, 30, 60, 100, 200) if n <= top]
-        cb.set_ticks(np.log1p(ticks))
-        cb.set_ticklabels([str(n) for n in ticks])
-        cb.set_label("iterations to reach Sigma*", fontsize=8)
-        ax_b.set_title("B  iterations to reach $\\Sigma^*$\n(white contours between counts)",
+        _draw_regions(ax_a, ch, ae, legend)
+        _overlay(ax_a, ch.ds, ch.curves, legend=legend)
+        _draw_labels(ax_a, ch.ds)
+        ax_a.set_title(f"A  M{ch.mech}: regions {ch.names[0]}-{ch.names[-1]} of the paper "
+                       "(black boundaries)\nlabels: iterations / pieces of $\\Sigma_r^*$",
                        fontsize=9, loc="left")  # fmt: skip
+        _draw_iterations(fig, ax_b, ch, ae, legend)
         for ax in (ax_a, ax_b):
-            ax.set_xlim(ve[0], ve[-1])
-            ax.set_ylim(ae[0], ae[-1])
-            ax.set_xlabel(r"$\bar v$")
-            for k, (v, a) in enumerate(pts, 1):
-                ax.plot(v, a, "o", ms=9, mfc="white", mec="k", zorder=10)
-                ax.text(v, a, str(k), fontsize=7, ha="center", va="center", zorder=11)
-        ax_a.set_ylabel(rf"$\alpha_{mech}$")
-        # C: sample maps
-        for k, (v, a) in enumerate(pts, 1):
-            _maps_panel(fig.add_subplot(gs[k - 1, 2]), fig.add_subplot(gs[k - 1, 3]), ds,
-                        k, v, a)  # fmt: skip
+            _frame(ax, ch, ae)
+        ax_a.set_ylabel(rf"coupling strength $\alpha_{ch.mech}$ (position units)")
+        for k, (v, a) in enumerate(ch.pts, 1):
+            _maps_panel(fig.add_subplot(gs[k - 1, 2]), fig.add_subplot(gs[k - 1, 3]), ch.ds,
+                        f"{k} ({_region_of(ch, v, a)})", v, a)  # fmt: skip
         fig.legend(list(legend.values()), list(legend), loc="outside lower center",
-                   ncol=min(5, max(1, len(legend))), fontsize=7.5, frameon=False)  # fmt: skip
-        fig.suptitle(f"Parameter chart of M{mech} ({len(vb)} x {len(al)}, nx = "
-                     f"{ds.attrs.get('nx', '?')}, n_max = {ds.attrs.get('n_max', '?')})",
+                   ncol=min(6, max(1, len(legend))), fontsize=7.5, frameon=False)  # fmt: skip
+        fig.suptitle(f"Parameter chart of M{ch.mech} ({len(ch.vb)} x {len(ch.al)}, nx = "
+                     f"{ch.ds.attrs.get('nx', '?')}, n_max = {ch.ds.attrs.get('n_max', '?')})",
                      fontsize=10)  # fmt: skip
         out = Path(out)
         try:

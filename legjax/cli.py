@@ -31,9 +31,21 @@ def _parser() -> argparse.ArgumentParser:
                     help="recompute, even over OUT or OUT.parts/ of another config")  # fmt: skip
     sw.add_argument("--keep-chunks", action="store_true",
                     help="keep the sweep directory OUT.parts/ after writing the cube")  # fmt: skip
-    pl = sub.add_parser("plot", help="draw a cube (Figs. 2, 4B1) or a chart (Figs. 4A-6A)")
+    pl = sub.add_parser("plot", help="draw a cube (Figs. 2, 4B1) or a chart (Figs. 4A-6A)",
+                        description="Draw a cube: one panel per alpha (columns) and start or "
+                        "leg (rows) with one grey scale, or a chart (Figs. 4A-6A). The "
+                        "selection options take comma-separated values.")  # fmt: skip
     pl.add_argument("cube")
-    pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
+    pl.add_argument("-o", "--output", help="image path, .png/.pdf/.svg/... (default: the "
+                    "cube's path with .png)")  # fmt: skip
+    pl.add_argument("--alpha", type=_values(float), help="alpha(s) to show, nearest grid value "
+                    "(default: all, one panel each)")  # fmt: skip
+    pl.add_argument("--vbar", type=_values(float), help="speed(s): draw p(phi) at up to 3 "
+                    "speeds instead of the vbar-phi image (default: all)")  # fmt: skip
+    pl.add_argument("--leg", type=_values(str), help="leg(s) of a network cube (default: all)")
+    pl.add_argument("--start", type=_values(str), help="start family/families of a pair cube: "
+                    "retraction, protraction (default: both)")  # fmt: skip
+    pl._negative_number_matcher = re.compile(r"^-\.?\d")  # "--alpha -0.6,-1.5" (see fig3)
     _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
                  "cube path (default: output.path with -theory.nc)")  # fmt: skip
     _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return maps "
@@ -77,6 +89,18 @@ def _numbers(kind):
             msg = f"not {what} or a comma-separated list of them: {text!r}"
             raise argparse.ArgumentTypeError(msg) from None
         return vals[0] if len(vals) == 1 else vals
+
+    return parse
+
+
+def _values(kind):
+    """argparse type: "0.5,1" -> [0.5, 1.0] (a selection of coordinate values)."""
+
+    def parse(text: str):
+        try:
+            return [kind(v.strip()) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a comma-separated list: {text!r}") from None
 
     return parse
 
@@ -262,18 +286,28 @@ def _plot(args) -> int:
     import legjax
     from legjax.cube.io import CubeError
     from legjax.plot import plot_cube
+    from legjax.plot.density import image_formats, select
 
+    out = Path(args.output or Path(args.cube).with_suffix(".png"))
+    if out.suffix.lstrip(".").lower() not in image_formats():
+        raise CubeError(f"output {out} is not an image: use one of "
+                        f".{', .'.join(image_formats())} (-o x.png)")  # fmt: skip
     ds = legjax.open_cube(args.cube)
+    picks = dict(alpha=args.alpha, vbar=args.vbar, leg=args.leg, start=args.start)
     if ds.attrs.get("kind") == "chart":
+        if any(v is not None for v in picks.values()):
+            raise CubeError("--alpha, --vbar, --leg, --start select slices of a cube, not of "
+                            f"a chart ({args.cube})")  # fmt: skip
         from legjax.plot.chart import plot_chart
 
-        out = plot_chart(ds, args.output or Path(args.cube).with_suffix(".png"))
-        print(f"wrote {out}")
+        print(f"wrote {plot_chart(ds, out)}")
         return 0
     if "density" not in ds:
         raise CubeError(f"{args.cube} holds no density variable: not a legjax cube or chart")
-    out = plot_cube(ds, args.output or Path(args.cube).with_suffix(".png"))
-    print(f"wrote {out}")
+    if args.vbar is not None and len(args.vbar) > 3:
+        raise CubeError(f"--vbar takes at most 3 speeds (got {len(args.vbar)}); leave it out "
+                        "for the vbar-phi image")  # fmt: skip
+    print(f"wrote {plot_cube(select(ds, **picks), out)}")
     return 0
 
 

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 _START_SUB = {"retraction": "r", "protraction": "p"}
+SPEED_LABEL = r"normalized speed $\bar v = |v_r|/v_p$"
+DENSITY_LABEL = "density (1/cycle; saturated)"
 
 
 def _edges(c: np.ndarray) -> np.ndarray:
@@ -30,13 +32,14 @@ def _pyplot():
     return plt
 
 
-def density_panel(ax, ds, start, alpha, *, leg=None, vmax_quantile: float = 0.99):
+def density_panel(ax, ds, start, alpha, *, leg=None, vmax_quantile: float = 0.99, vmax=None):
     """Draw ``density(phi, vbar)`` of ``ds`` at one (start, alpha) on ``ax`` (network cubes:
     start None, one ``leg``): vbar across, phi up, grey scale with brighter = denser (Fig.
     4B1). Returns the ``QuadMesh``.
 
-    The colour scale saturates at the ``vmax_quantile`` of the panel's positive densities,
-    since neutrally stable continua concentrate a few bins far above the rest.
+    The colour scale saturates at ``vmax`` (default: the ``vmax_quantile`` of the panel's
+    positive densities, since neutrally stable continua concentrate a few bins far above the
+    rest); pass one ``vmax`` (``shared_vmax``) to give several panels one scale.
     """
     vb = ds["vbar"].values
     if "phi_bounds" in ds:
@@ -45,15 +48,40 @@ def density_panel(ax, ds, start, alpha, *, leg=None, vmax_quantile: float = 0.99
         phi_edges = _edges(ds["phi"].values)
     at = {k: v for k, v in (("start", start), ("alpha", alpha), ("leg", leg)) if v is not None}
     d = ds["density"].sel(at).transpose("phi", "vbar").values
-    pos = d[np.isfinite(d) & (d > 0)]
-    vmax = np.quantile(pos, vmax_quantile) if pos.size else 1.0
+    if vmax is None:
+        vmax = shared_vmax(d, vmax_quantile)
     mesh = ax.pcolormesh(_edges(vb), phi_edges, np.nan_to_num(d), cmap="gray", vmin=0,
                          vmax=vmax, shading="flat")  # fmt: skip
     ax.set_xlim(_edges(vb)[0], _edges(vb)[-1])
     ax.set_ylim(0, 1)
-    ax.set_xlabel(r"$\bar v$")
-    ax.set_ylabel(r"$\phi^*$" if start is None else rf"$\phi^*_{_START_SUB.get(start, start)}$")
+    ax.set_xlabel(SPEED_LABEL)
+    sym = r"\phi^*" if start is None else rf"\phi^*_{_START_SUB.get(start, start)}"
+    ax.set_ylabel(rf"relative phase ${sym}$ (cycles)")
     return mesh
+
+
+def shared_vmax(densities, vmax_quantile: float = 0.99) -> float:
+    """The ``vmax_quantile`` of the positive finite values of ``densities`` (an array, or a
+    list of them): the top of one grey scale shared by several panels (1.0 if none)."""
+    many = densities if isinstance(densities, list) else [densities]
+    vals = np.concatenate([np.ravel(np.asarray(d, float)) for d in many])
+    pos = vals[np.isfinite(vals) & (vals > 0)]
+    return float(np.quantile(pos, vmax_quantile)) if pos.size else 1.0
+
+
+def colorbar(fig, mesh, ax) -> None:
+    """The density colour bar (``ax``: one axes or an array of them sharing the scale)."""
+    cb = fig.colorbar(mesh, ax=ax, shrink=0.9, pad=0.02)
+    cb.set_label(DENSITY_LABEL, fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+
+
+def image_formats() -> list[str]:
+    """The file suffixes matplotlib can write (png, pdf, svg, ...), without the dot."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    return sorted(FigureCanvasAgg(Figure()).get_supported_filetypes())
 
 
 def _save(fig, out: str | Path) -> Path:
@@ -78,73 +106,175 @@ def discussion_curves(leg: str, reference: str, vbar: np.ndarray) -> np.ndarray 
     return curves.get(leg)
 
 
+def select(ds, *, alpha=None, vbar=None, leg=None, start=None):
+    """The slices of cube ``ds`` a plot shows: each argument None (all) or a list of values,
+    alpha and vbar matched to the nearest coordinate (within half a grid step, or 1e-9 on a
+    one-value axis), leg and start by name. A value the cube lacks is a ``CubeError`` naming
+    it and the values it has."""
+    from legjax.cube.io import CubeError
+
+    picks = {}
+    for dim, want in (("alpha", alpha), ("vbar", vbar)):
+        if want is None:
+            continue
+        if dim not in ds.dims:
+            raise CubeError(f"this cube has no {dim} axis")
+        have = ds[dim].values.astype(float)
+        tol = 0.5 * float(np.min(np.diff(np.sort(have)))) if len(have) > 1 else 1e-9
+        idx = []
+        for w in want:
+            k = int(np.argmin(np.abs(have - float(w))))
+            if abs(have[k] - float(w)) > tol + 1e-12:
+                raise CubeError(
+                    f"{dim} {float(w):g} is not in the cube "
+                    f"({dim}: {have.min():g} .. {have.max():g}, {len(have)} values)"
+                )
+            idx.append(k)
+        picks[dim] = idx
+    for dim, want in (("leg", leg), ("start", start)):
+        if want is None:
+            continue
+        if dim not in ds.dims:
+            raise CubeError(
+                f"this cube has no {dim} axis (it is a "
+                f"{'network' if 'leg' in ds.dims else 'pair'} cube)"
+            )
+        have = [str(v) for v in ds[dim].values]
+        bad = [w for w in want if str(w) not in have]
+        if bad:
+            raise CubeError(f"{dim} {bad[0]!r} is not in the cube ({dim}: {', '.join(have)})")
+        picks[dim] = [have.index(str(w)) for w in want]
+    return ds.isel(picks)
+
+
+def _curve_label(leg: str) -> str:
+    return {"L2": r"Sect. 6: $\bar v/(\bar v+1)$", "L1": r"Sect. 6: $2\bar v/(\bar v+1)$ mod 1",
+            "R3": "Sect. 6: 1/2"}.get(leg, "Sect. 6")  # fmt: skip
+
+
+def draw_discussion_curve(ax, leg: str, ref: str, vbar) -> bool:
+    """Overlay the discussion's predicted phase of ``leg`` (``discussion_curves``) as a thin
+    dashed red line with a legend entry; False if the paper predicts none."""
+    curve = discussion_curves(leg, ref, vbar)
+    if curve is None:
+        return False
+    v = np.asarray(vbar, float)
+    jump = np.flatnonzero(np.abs(np.diff(curve)) > 0.5) + 1  # mod-1 wrap: no line
+    ax.plot(np.insert(v, jump, np.nan), np.insert(curve, jump, np.nan), color="tab:red",
+            lw=0.6, ls=(0, (4, 3)), alpha=0.9, label=_curve_label(leg))  # fmt: skip
+    ax.legend(loc="lower right", fontsize=6.5, framealpha=0.7, handlelength=2.2)
+    return True
+
+
+def alpha_title(ds, alpha: float) -> str:
+    """What ``alpha`` is: a network cube's alpha scales a coupling group (Fig. 2's caption
+    strengths at 1); a pair cube's is the mechanism's strength alpha_k."""
+    if "leg" in ds.dims:
+        groups = ds.attrs.get("scaled_groups", "all")
+        return f"coupling scale {alpha:g} x the {groups} couplings"
+    mech = ds.attrs.get("mechanism", "?")
+    return rf"$\alpha_{mech}$ = {alpha:g}"
+
+
+def _body_places(legs: list[str], ref: str):
+    """The hexapod's legs placed as on the body (rows front to back, L left, R right), other
+    networks row-major in up to 3 columns: ({leg: (row, col)}, nrow, ncol)."""
+    body = [f"{s}{i}" for s in "LR" for i in (1, 2, 3)]
+    if set(legs) | {ref} == set(body):
+        return {leg: (int(leg[1]) - 1, "LR".index(leg[0])) for leg in legs}, 3, 2
+    ncol = min(3, len(legs))
+    return {leg: divmod(k, ncol) for k, leg in enumerate(legs)}, -(-len(legs) // ncol), ncol
+
+
 def plot_network(ds, out: str | Path, *, alpha=None, vmax_quantile: float = 0.99) -> Path:
     """Fig. 2 layout for a network cube: one density panel per phased leg (phase relative to
-    the reference leg), the hexapod's legs placed as on the body (rows front to back, L left,
-    R right, the reference's panel left empty), other networks in a row-major grid. The
-    discussion's curves (``discussion_curves``) are overlaid as thin lines."""
+    the reference leg), the hexapod's legs placed as on the body (the reference's cell
+    labelled), other networks in a row-major grid; several alphas: one column per alpha, one
+    row per leg. One grey scale and colour bar for all panels; the discussion's curves
+    (``discussion_curves``) overlaid, with a legend."""
     plt = _pyplot()
     legs = [str(v) for v in ds["leg"].values]
     ref = ds.attrs.get("reference_leg", "")
-    alpha = float(ds["alpha"].values[0]) if alpha is None else alpha
-    body = [f"{s}{i}" for s in "LR" for i in (1, 2, 3)]
-    if set(legs) | {ref} == set(body):
-        place = {leg: (int(leg[1]) - 1, "LR".index(leg[0])) for leg in legs}
-        nrow, ncol = 3, 2
+    alphas = [float(a) for a in ds["alpha"].values] if alpha is None else [float(alpha)]
+    if len(alphas) == 1:
+        place, nrow, ncol = _body_places(legs, ref)
+        cells = {(leg, alphas[0]): place[leg] for leg in legs}
     else:
-        ncol = min(3, len(legs))
-        nrow = -(-len(legs) // ncol)
-        place = {leg: divmod(k, ncol) for k, leg in enumerate(legs)}
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 2.7 * nrow), squeeze=False,
+        nrow, ncol = len(legs), len(alphas)
+        cells = {(leg, a): (i, j) for i, leg in enumerate(legs) for j, a in enumerate(alphas)}
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.5 * ncol + 0.8, 2.8 * nrow), squeeze=False,
                              constrained_layout=True)  # fmt: skip
-    used = set()
-    for leg in legs:
-        r, c = place[leg]
+    vmax = shared_vmax([ds["density"].sel(alpha=a).values for a in alphas], vmax_quantile)
+    mesh = None
+    for (leg, a), (r, c) in cells.items():
         ax = axes[r, c]
-        used.add((r, c))
-        density_panel(ax, ds, None, alpha, leg=leg, vmax_quantile=vmax_quantile)
-        curve = discussion_curves(leg, ref, ds["vbar"].values)
-        if curve is not None:
-            v = ds["vbar"].values.astype(float)
-            jump = np.flatnonzero(np.abs(np.diff(curve)) > 0.5) + 1  # mod-1 wrap: no line
-            ax.plot(np.insert(v, jump, np.nan), np.insert(curve, jump, np.nan),
-                    color="tab:red", lw=0.5, ls=(0, (4, 3)), alpha=0.9)  # fmt: skip
-        ax.set_title(f"{leg} (relative to {ref})", fontsize=9)
+        mesh = density_panel(ax, ds, None, a, leg=leg, vmax=vmax)
+        draw_discussion_curve(ax, leg, ref, ds["vbar"].values)
+        where = "" if len(alphas) == 1 else f", scale {a:g}"
+        ax.set_title(f"{leg} (relative to {ref}){where}", fontsize=9)
     for r in range(nrow):
         for c in range(ncol):
-            if (r, c) not in used:
+            if (r, c) not in cells.values():
                 axes[r, c].axis("off")
-    if ref in body and len(place) == 5:  # the hexapod's reference leg has its own cell
-        ax = axes[int(ref[1]) - 1, "LR".index(ref[0])]
+    if len(alphas) == 1 and ref in legs + [ref] and len(cells) == 5:
+        ax = axes[int(ref[1]) - 1, "LR".index(ref[0])]  # the hexapod's reference leg's cell
         ax.text(0.5, 0.5, f"{ref}: reference leg", ha="center", va="center", fontsize=9,
                 transform=ax.transAxes)  # fmt: skip
-    meta = (
-        f"{ds.attrs.get('network', '')} network, alpha = {alpha:g}, "
-        f"{ds.attrs.get('method', '')}, dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs"
-    )
+    colorbar(fig, mesh, axes)
+    scale = alpha_title(ds, alphas[0]) if len(alphas) == 1 else (
+        f"coupling scale x the {ds.attrs.get('scaled_groups', 'all')} couplings")  # fmt: skip
+    meta = (f"{ds.attrs.get('network', '')} network, {scale}, {ds.attrs.get('method', '')}, "
+            f"dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs")  # fmt: skip
     fig.suptitle(f"p($\\phi^*$) ({meta})", fontsize=10)
     return _save(fig, out)
 
 
+def _slice_lines(ax, ds, start, alpha, leg=None) -> None:
+    """p(phi) at each of a few vbar (``legjax plot --vbar``): one step line per speed."""
+    at = {k: v for k, v in (("start", start), ("alpha", alpha), ("leg", leg)) if v is not None}
+    phi = ds["phi"].values
+    for v in ds["vbar"].values:
+        d = ds["density"].sel(at).sel(vbar=v).values
+        ax.step(phi, np.nan_to_num(d), where="mid", lw=0.9, label=rf"$\bar v$ = {float(v):.3g}")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel(r"relative phase $\phi^*$ (cycles)")
+    ax.set_ylabel(r"density $p(\phi^*)$ (1/cycle)")
+    ax.legend(fontsize=6.5)
+
+
 def plot_cube(ds, out: str | Path, *, vmax_quantile: float = 0.99) -> Path:
-    """Draw ``density`` of a cube: one panel per (start, alpha), phi against vbar, grey scale
-    (``density_panel``); a network cube (with a ``leg`` dim) as ``plot_network``."""
-    if "leg" in ds.dims:
+    """Draw ``density`` of a cube (select slices first with ``select``): one panel per
+    (start, alpha) -- starts in rows, alphas in columns (facets) -- phi against vbar, one grey
+    scale and colour bar for all panels (``density_panel``); with at most 3 vbar, p(phi)
+    curves per speed instead. A network cube (with a ``leg`` dim) as ``plot_network``."""
+    if "leg" in ds.dims and ds.sizes["vbar"] > 3:
         return plot_network(ds, out, vmax_quantile=vmax_quantile)
     plt = _pyplot()
-    starts, alphas = list(ds["start"].values), list(ds["alpha"].values)
-    fig, axes = plt.subplots(
-        len(alphas), len(starts), figsize=(3.6 * len(starts), 3.2 * len(alphas)),
-        squeeze=False, constrained_layout=True,
-    )  # fmt: skip
-    mech = ds.attrs.get("mechanism", "?")
-    for i, a in enumerate(alphas):
-        for j, s in enumerate(starts):
+    rows = [str(v) for v in ds["leg" if "leg" in ds.dims else "start"].values]
+    alphas = [float(a) for a in ds["alpha"].values]
+    lines = ds.sizes["vbar"] <= 3
+    fig, axes = plt.subplots(len(rows), len(alphas), squeeze=False, constrained_layout=True,
+                             figsize=(3.6 * len(alphas) + 0.8, 3.1 * len(rows)))  # fmt: skip
+    vmax = shared_vmax(ds["density"].values, vmax_quantile)
+    for i, r in enumerate(rows):
+        start, leg = (None, r) if "leg" in ds.dims else (r, None)
+        for j, a in enumerate(alphas):
             ax = axes[i, j]
-            density_panel(ax, ds, s, a, vmax_quantile=vmax_quantile)
-            ax.set_title(rf"M{mech}, $\alpha_{mech}$ = {a:g}, {s} starts", fontsize=9)
+            if lines:
+                _slice_lines(ax, ds, start, a, leg)
+            else:
+                mesh = density_panel(ax, ds, start, a, vmax=vmax)
+            what = (
+                f"{r} starts"
+                if leg is None
+                else f"{r} relative to {ds.attrs.get('reference_leg', '')}"
+            )
+            ax.set_title(f"{alpha_title(ds, a)}, {what}", fontsize=9)
+    if not lines:
+        colorbar(fig, mesh, axes)
     meta = f"{ds.attrs.get('method', '')}, dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs"
-    fig.suptitle(f"p($\\phi^*$) ({meta})", fontsize=10)
+    who = f"M{ds.attrs['mechanism']}, " if "mechanism" in ds.attrs else ""
+    fig.suptitle(f"p($\\phi^*$) ({who}{meta})", fontsize=10)
     return _save(fig, out)
 
 
@@ -159,18 +289,18 @@ def plot_comparison(a, b, dist, out: str | Path, *, start, alpha, leg=None) -> P
 
     plt = _pyplot()
     fig, axes = plt.subplots(
-        1, 3, figsize=(9.0, 3.4), constrained_layout=True,
+        1, 3, figsize=(10.0, 3.5), constrained_layout=True,
         gridspec_kw={"width_ratios": [1, 1, 0.45]},
     )  # fmt: skip
     mech = a.attrs.get("mechanism", "?")
-    for ax, ds, tag in ((axes[0], a, "A"), (axes[1], b, "B")):
-        density_panel(ax, ds, start, alpha, leg=leg)
+    at = {k: v for k, v in (("start", start), ("alpha", alpha), ("leg", leg)) if v is not None}
+    for ax, ds, tag in ((axes[0], a, "A"), (axes[1], b, "B")):  # each its own grey scale
+        colorbar(fig, density_panel(ax, ds, start, alpha, leg=leg), ax)
         meta = ds.attrs.get("method", "?")
         if "dt" in ds.attrs and meta == "euler":
             meta += f", dt = {ds.attrs['dt']:g}"
         ax.set_title(f"{tag}: {meta}", fontsize=9)
     axes[1].set_ylabel("")
-    at = {k: v for k, v in (("start", start), ("alpha", alpha), ("leg", leg)) if v is not None}
     w1 = dist["w1"].sel(at)
     bw = float(dist.attrs.get("bin_width", np.nan))
     ax = axes[2]
@@ -181,7 +311,7 @@ def plot_comparison(a, b, dist, out: str | Path, *, start, alpha, leg=None) -> P
     ax.set_ylim(bottom=0)
     ax.set_xlim(axes[0].get_xlim())  # same vbar range as the images (not sharex: fewer ticks)
     ax.xaxis.set_major_locator(MaxNLocator(3))
-    ax.set_xlabel(r"$\bar v$")
+    ax.set_xlabel(r"$\bar v$ (normalized speed)")
     ax.set_ylabel("W1 (cycles)")
     ax.set_title("W1(A, B)", fontsize=9)
     if leg is None:

@@ -50,9 +50,18 @@ def _parser() -> argparse.ArgumentParser:
                  "cube path (default: output.path with -theory.nc)")  # fmt: skip
     _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return maps "
                  "(Figs. 4A, 5A, 6A)", "chart path (default: output.path)")  # fmt: skip
-    r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs")
-    r.add_argument("--quick", action="store_true", help="reduced grids (minutes; run in CI)")
-    r.add_argument("-o", "--output", default="results/reproduce", help="folder for the PNGs")
+    r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs",
+                       description="Every figure panel of the paper as PNGs. The full run "
+                       "(the shipped configs) takes about 85 minutes on 2 cores, 72 of them "
+                       "the 400 x 400 M3 chart (docs/reproduction.md); --quick about 1 "
+                       "minute.")  # fmt: skip
+    r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
+                   "cores (run in CI)")  # fmt: skip
+    r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "
+                   "into docs/img/ unless -o (charts 100 x 100: a few minutes; with --quick "
+                   "about 30 s)")  # fmt: skip
+    r.add_argument("-o", "--output", help="folder for the PNGs (default: results/reproduce, "
+                   "with --gallery docs/img)")  # fmt: skip
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
@@ -199,7 +208,8 @@ def _chart(args) -> int:
 def _reproduce(args) -> int:
     from legjax import reproduce
 
-    bar, _ = _bar(args, len(reproduce.panels(args.quick)), "figure", "reproduce")
+    todo = (reproduce.gallery_panels if args.gallery else reproduce.panels)(args.quick)
+    bar, _ = _bar(args, len(todo), "figure", "reproduce")
     t0 = time.perf_counter()
 
     def progress(done, total, name):
@@ -207,14 +217,20 @@ def _reproduce(args) -> int:
             bar.set_postfix_str(name)
             bar.update(done - bar.n)
 
+    out = args.output or (reproduce.DOCS_IMG if args.gallery else "results/reproduce")
     try:
-        written = reproduce.reproduce(args.output, quick=args.quick, progress=progress)
+        if args.gallery:
+            n = len(reproduce.gallery(out, quick=args.quick, progress=progress))
+        else:
+            written = reproduce.reproduce(out, quick=args.quick, progress=progress)
+            n = sum(len(v) for v in written.values())
     finally:
         if bar is not None:
             bar.close()
-    n = sum(len(v) for v in written.values())
-    print(f"wrote {n} panels to {args.output} in {time.perf_counter() - t0:.0f} s "
-          f"({'quick' if args.quick else 'full'} grids; timings.txt per figure)")  # fmt: skip
+    what = "gallery images" if args.gallery else "panels"
+    print(f"wrote {n} {what} to {out} in {time.perf_counter() - t0:.0f} s "
+          f"({'quick' if args.quick else 'full'} grids"
+          f"{'' if args.gallery else '; timings.txt per figure'})")  # fmt: skip
     return 0
 
 

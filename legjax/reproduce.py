@@ -3,10 +3,12 @@
 ``reproduce(out_dir, quick=False)`` regenerates Fig. 2 (L1, L2, R1, R2, R3), Fig. 3 A-E,
 Figs. 4-6 A (charts), B1/C1 (Euler simulations, the paper's protocol) and B2/C2 (exact
 theory), Fig. 6A's two-cycle and "apparently chaotic" samples and the phase-compression
-landscapes of the three charts (``chart_plot.plot_compression``), as PNG files named after
+landscapes of the three charts (``legjax.plot.chart.plot_compression``), as PNG files named after
 the panels (``fig4_B1.png``, ...). ``quick`` runs every panel on reduced grids (CI); the full
 run uses the shipped configs as they are (``docs/reproduction.md`` gives its wall time).
 ``legjax reproduce [--quick] [-o DIR]`` and ``experiments/reproduce_paper.py`` call it.
+``gallery(out_dir)`` (``legjax reproduce --gallery``) writes exactly the images the README
+shows (``GALLERY``) into ``docs/img/``.
 """
 
 from __future__ import annotations
@@ -28,6 +30,10 @@ QUICK_CHART = ["chart.vbar.num=24", "chart.alpha.num=24", "chart.nx=201", "chart
 QUICK_CHART_M3 = ["chart.vbar.num=16", "chart.alpha.num=16", "chart.nx=201"]
 TWO_CYCLE = (0.3, 1.2)  # region III point whose Sigma* is a two-cycle (legjax.theory.m3dyn)
 CHAOS = (0.1, 0.5)  # the paper gives no parameters; its alpha3 and lowest speed (docs/m3.md)
+DOCS_IMG = CONFIGS.parent / "docs" / "img"
+# the README's gallery, in its order; its charts on 100 x 100 grids (not the configs' 400 x 400)
+GALLERY = ("fig2_L2.png", "fig4_A.png", "fig4_B1_B2.png", "fig5_A.png", "fig6_chaos.png")
+GALLERY_CHART = ["chart.vbar.num=100", "chart.alpha.num=100"]
 
 
 def _config(name: str, quick: bool, extra=()):
@@ -36,29 +42,33 @@ def _config(name: str, quick: bool, extra=()):
     return config.load(CONFIGS / f"{name}.toml", [*(QUICK_SWEEP if quick else ()), *extra])
 
 
-def _panel(ds, out: Path, title: str, *, start=None, leg=None, curve=None) -> Path:
+def _panel(ds, out: Path, title: str, *, start=None, leg=None) -> Path:
+    """One density panel with its colour bar (and, for a hexapod leg, the discussion's
+    curve with a legend); ``title`` may hold a line break (no clipping)."""
     from legjax import plot
+    from legjax.plot import density
 
     plt = plot._pyplot()
-    fig, ax = plt.subplots(figsize=(4.2, 3.4), constrained_layout=True)
-    plot.density_panel(ax, ds, start, float(ds["alpha"].values[0]), leg=leg)
-    if curve is not None:
-        v = ds["vbar"].values.astype(float)
-        ax.plot(v, curve, color="tab:red", lw=0.5, ls=(0, (4, 3)))
-    ax.set_title(title, fontsize=9)
+    fig, ax = plt.subplots(figsize=(4.8, 3.7), constrained_layout=True)
+    mesh = plot.density_panel(ax, ds, start, float(ds["alpha"].values[0]), leg=leg)
+    if leg is not None:
+        density.draw_discussion_curve(ax, leg, ds.attrs.get("reference_leg", "L3"),
+                                      ds["vbar"].values)  # fmt: skip
+    density.colorbar(fig, mesh, ax)
+    ax.set_title(title, fontsize=8.5)
     return plot._save(fig, out)
 
 
 def _fig2(out: Path, quick: bool) -> list[Path]:
-    from legjax import plot, sweep
+    from legjax import sweep
 
     cfg = _config("fig2", quick)
     ds = sweep.run_sweep(cfg)
     paths = []
     for leg in ("L1", "L2", "R1", "R2", "R3"):
-        curve = plot.discussion_curves(leg, "L3", ds["vbar"].values)
-        title = f"Fig. 2 {leg}: p(phi) of {leg} against L3 (hexapod, Euler dt 0.01)"
-        paths.append(_panel(ds, out / f"fig2_{leg}.png", title, leg=leg, curve=curve))
+        title = (f"Fig. 2 {leg}: p(phi) of {leg} against L3 (hexapod, Euler dt 0.01)\n"
+                 "coupling scale alpha = 1: the caption's strengths")  # fmt: skip
+        paths.append(_panel(ds, out / f"fig2_{leg}.png", title, leg=leg))
     return paths
 
 
@@ -68,14 +78,14 @@ def _fig3(out: Path, quick: bool) -> list[Path]:
     return [Path(figures.fig3(1, 0.9, -0.5, "retraction", out=out / "fig3_A-E.png"))]
 
 
-def _chart(out: Path, quick: bool, mechanism: int, charts: dict) -> Path:
+def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Path:
     from legjax.plot import chart as chart_plot
     from legjax.theory import chart
 
     # M3 converges geometrically (status "limit"): fewer points, not fewer cycles
     quick_set = QUICK_CHART if mechanism < 3 else QUICK_CHART_M3
     cfg = chart.load_chart_config(CONFIGS / f"chart_m{mechanism}.toml",
-                                  quick_set if quick else ())  # fmt: skip
+                                  [*(quick_set if quick else ()), *sets])  # fmt: skip
     charts[mechanism] = ds = chart.run_chart(cfg)
     return Path(chart_plot.plot_chart(ds, out / f"fig{mechanism + 3}_A.png"))
 
@@ -100,34 +110,29 @@ def _densities(out: Path, quick: bool, fig: int) -> list[Path]:
         a = float(sim["alpha"].values[0])
         sub = start[0]
         for ds, k, what in ((sim, 1, "simulated (Euler dt 0.01)"), (th, 2, "theory (exact)")):
-            title = f"Fig. {fig}{letter}{k}: p(phi*_{sub}), M{fig - 3} alpha = {a:g}, {what}"
+            title = f"Fig. {fig}{letter}{k}: p(phi*_{sub}), M{fig - 3} alpha = {a:g}\n{what}"
             paths.append(_panel(ds, out / f"fig{fig}_{letter}{k}.png", title, start=start))
     return paths
 
 
 def _m3_samples(out: Path, quick: bool) -> list[Path]:
-    from legjax import plot, theory
-    from legjax.plot import figures
     from legjax.plot import m3 as m3plot
-    from legjax.theory import m3dyn
 
-    plt = plot._pyplot()
-    v, a = TWO_CYCLE
-    fig, axes = plt.subplots(1, 2, figsize=(6.4, 3.2), constrained_layout=True)
-    for ax, start in zip(axes, ("protraction", "retraction"), strict=True):
-        xy, prot, _ = figures.map_segments(theory.asymptotic(3, v, a, start))
-        for seg, p in zip(xy, prot, strict=True):
-            ax.plot(seg[:, 0], seg[:, 1], color="0.6" if p else "k", lw=1.2)
-        ax.plot([-1, 1], [-1, 1], color="0.8", lw=0.5)
-        ax.set_title(f"Sigma_{start[0]}* (period {m3dyn.periodic_orbit(v, a, start=start)})",
-                     fontsize=9)  # fmt: skip
-        ax.set_xlim(-1, 1)
-        ax.set_ylim(-1, 1)
-    fig.suptitle(f"Fig. 6A two-cycle sample: M3, vbar = {v:g}, alpha3 = {a:g}", fontsize=10)
-    two = plot._save(fig, out / "fig6_two_cycle.png")
-    chaos = out / "fig6_chaos.png"
+    two, chaos = out / "fig6_two_cycle.png", out / "fig6_chaos.png"
+    m3plot.plot_two_cycle(*TWO_CYCLE, two)
     m3plot.plot_example_iterates(*CHAOS, chaos)
     return [two, chaos]
+
+
+def _fig4_b1_b2(out: Path, quick: bool) -> list[Path]:
+    """The README's Fig. 4 B1 | B2: Euler against the exact theory with W1 per speed."""
+    from legjax import sweep
+    from legjax.plot.compare import plot_side_by_side
+    from legjax.theory.cube import run_theory
+
+    cfg = _config("fig4b", quick)
+    path = plot_side_by_side(sweep.run_sweep(cfg), run_theory(cfg), out / "fig4_B1_B2.png")
+    return [Path(path)]
 
 
 def panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
@@ -163,6 +168,39 @@ def reproduce(out_dir, *, quick: bool = False, progress=None) -> dict[str, list[
             progress(k, len(todo), name)
     (out / "timings.txt").write_text("\n".join(lines) + "\n")
     return done
+
+
+def gallery_panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
+    """(figure name, builder) of the README's gallery (``GALLERY``)."""
+    sets = () if quick else GALLERY_CHART
+    return [
+        ("Fig. 2", lambda o: _fig2(o, quick)),
+        ("Fig. 4A", lambda o: [_chart(o, quick, 1, {}, sets)]),
+        ("Fig. 4 B1 | B2", lambda o: _fig4_b1_b2(o, quick)),
+        ("Fig. 5A", lambda o: [_chart(o, quick, 2, {}, sets)]),
+        ("Fig. 6A samples", lambda o: _m3_samples(o, quick)),
+    ]
+
+
+def gallery(out_dir=DOCS_IMG, *, quick: bool = False, progress=None) -> list[Path]:
+    """Write exactly the README's gallery images (``GALLERY``) into ``out_dir`` (default
+    ``docs/img/``), replacing them; the other panels their builders draw stay in a temporary
+    folder. ``progress(done, total, name)`` after each figure. Returns the paths written."""
+    import shutil
+    import tempfile
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    todo = gallery_panels(quick)
+    written = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (name, build) in enumerate(todo, 1):
+            for path in build(Path(tmp)):
+                if path.name in GALLERY:
+                    written.append(Path(shutil.copyfile(path, out / path.name)))
+            if progress is not None:
+                progress(k, len(todo), name)
+    return sorted(written, key=lambda p: GALLERY.index(p.name))
 
 
 def expected_files(quick: bool = True) -> list[str]:

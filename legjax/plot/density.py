@@ -311,7 +311,7 @@ def plot_comparison(a, b, dist, out: str | Path, *, start, alpha, leg=None) -> P
     ax.set_ylim(bottom=0)
     ax.set_xlim(axes[0].get_xlim())  # same vbar range as the images (not sharex: fewer ticks)
     ax.xaxis.set_major_locator(MaxNLocator(3))
-    ax.set_xlabel(r"$\bar v$ (normalized speed)")
+    ax.set_xlabel(r"$\bar v$")
     ax.set_ylabel("W1 (cycles)")
     ax.set_title("W1(A, B)", fontsize=9)
     if leg is None:

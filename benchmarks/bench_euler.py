@@ -19,14 +19,9 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
-import resource
-import subprocess
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,9 +30,21 @@ import numpy as np
 
 # legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
 # jax itself is only imported inside functions, after this line has run.
-import legjax
 from legjax import config
 from legjax.engine import reference, simulate
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402  (the benchmarks' shared scaffolding)
+from common import (  # noqa: E402
+    Timing,
+    agreement,
+    fmt_rate,
+    fmt_ratio,
+    fmt_s,
+    machine_info,
+    measure,
+    render,
+)
 
 FULL_GRID = (50, 200)  # (vbar, ICs per start), the Fig. 4 caption
 QUICK_GRID = (10, 40)
@@ -119,108 +126,11 @@ def numpy_case(cfg: config.Config) -> Case:
     return Case(cfg, state.x.shape[0], state.x.shape[1], call)
 
 
-@dataclass
-class Timing:
-    wall: float  # best of the timed repeats (after compilation for JAX), seconds
-    first: float  # first call (compile + run for JAX), seconds
-    results: dict[str, np.ndarray]
-
-    @property
-    def compile(self) -> float:
-        return max(self.first - self.wall, 0.0)
-
-
-def timed(fn: Callable[[], dict[str, np.ndarray]]) -> tuple[float, dict[str, np.ndarray]]:
-    t0 = time.perf_counter()
-    out = fn()
-    return time.perf_counter() - t0, out
-
-
-def measure(case: Case, repeats: int, *, warmup: bool) -> Timing:
-    """Best wall time of ``repeats`` calls. With ``warmup`` (JAX) the first call, which compiles
-    (the jitted function is cached in ``simulate._CACHE``), is extra and not among them."""
-    first, out = timed(case.call)
-    walls = [] if warmup else [first]
-    while len(walls) < repeats:
-        walls.append(timed(case.call)[0])
-    return Timing(min(walls), first, out)
-
-
-def agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> str:
-    """Cycles equal (fraction of run x leg entries) and the max circular phase difference."""
-    same = float(np.mean(np.asarray(a["cycles"]) == np.asarray(b["cycles"])))
-    pa, pb = np.asarray(a["phase"], np.float64), np.asarray(b["phase"], np.float64)
-    both = np.isfinite(pa) & np.isfinite(pb)
-    nan_mismatch = int(np.sum(np.isnan(pa) != np.isnan(pb)))
-    d = np.abs(np.mod(pa[both] - pb[both] + 0.5, 1.0) - 0.5)
-    dmax = float(d.max()) if d.size else 0.0
-    text = f"cycles equal {100 * same:.2f}%, max dphi {dmax:.1e}"
-    return text + (f", NaN mismatch {nan_mismatch}" if nan_mismatch else "")
-
-
-# ---------------------------------------------------------------------------------------------
-# tables
-
-
-def render(title: str, header: Sequence[str], rows: Sequence[Sequence[str]], note: str) -> str:
-    """A padded markdown table (readable as plain text too), with a title and a note."""
-    cols = list(zip(header, *rows, strict=True))
-    widths = [max(len(c) for c in col) for col in cols]
-
-    def line(cells: Sequence[str]) -> str:
-        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
-
-    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    body = [line(header), sep, *(line(r) for r in rows)]
-    parts = [f"### {title}", "", *body]
-    if note:
-        parts += ["", note]
-    return "\n".join(parts) + "\n"
-
-
-def fmt_s(seconds: float) -> str:
-    return f"{seconds:.3f}"
-
-
-def fmt_rate(rate: float) -> str:
-    return f"{rate:.3g}"
-
-
-def fmt_ratio(r: float) -> str:
-    return f"{r:.2f}x"
-
-
 def grid_text(grid: tuple[int, int], case: Case) -> str:
     nt, nw = case.cfg.n_transient, case.cfg.n_window
     return (
         f"{grid[0]} vbar x {grid[1]} ICs x 2 starts = {case.runs:,} runs, "
         f"{nt:,} + {nw:,} = {nt + nw:,} steps, {case.leg_steps:.3g} leg-steps ({case.legs} legs)"
-    )
-
-
-def machine_info() -> str:
-    import jax
-
-    model = platform.processor() or platform.machine()
-    try:
-        for text in Path("/proc/cpuinfo").read_text().splitlines():
-            if text.startswith("model name"):
-                model = text.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
-    return "\n".join(
-        [
-            "## Machine",
-            "",
-            f"- cpu: {model}; os.cpu_count() = {os.cpu_count()}, usable = {usable}",
-            f"- python {platform.python_version()}, numpy {np.__version__}, "
-            f"jax {jax.__version__}, legjax {legjax.__version__}",
-            f"- jax devices: {', '.join(str(d) for d in jax.devices())}",
-            f"- XLA_FLAGS = {os.environ.get('XLA_FLAGS', '')!r}, x64 = {jax.config.jax_enable_x64}",
-            "",
-        ]
     )
 
 
@@ -320,149 +230,48 @@ def bench_mechanisms(grid: tuple[int, int], repeats: int, m1: dict[str, Timing])
     )
 
 
-def run_child(
-    engine: str, grid: tuple[int, int], window: float, script: str | None = None
-) -> dict[str, float]:
-    """Run ``script`` (default: this file) in its ``--child`` mode in a fresh process and
-    return the JSON its last stdout line holds (the other benchmarks reuse this)."""
-    cmd = [
-        sys.executable,
-        str(Path(script or __file__).resolve()),
-        "--child",
-        engine,
-        "--child-grid",
-        str(grid[0]),
-        str(grid[1]),
-        "--child-window",
-        repr(window),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"child {cmd} failed ({proc.returncode}):\n{proc.stderr}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
 def bench_memory(grid: tuple[int, int]) -> str:
-    table = []
-    source = "ru_maxrss"
-    for engine in ("jax", "numpy"):
-        for window in MEMORY_WINDOWS:
-            print(f"  memory {engine:5s} window {window:g} ...", file=sys.stderr, flush=True)
-            r = run_child(engine, grid, window)
-            source = str(r["peak_source"])
-            table.append(
-                [
-                    "JAX" if engine == "jax" else "numpy",
-                    f"{window:g}",
-                    f"{int(r['steps']):,}",
-                    f"{r['setup_mib']:.0f}",
-                    f"{r['peak_mib']:.0f}",
-                    f"{r['peak_mib'] - r['setup_mib']:+.0f}",
-                    f"{r['maxrss_mib']:.0f}",
-                    fmt_s(r["wall"]),
-                ]
-            )
-    return render(
+    return common.memory_table(
+        __file__,
+        lambda engine, window: {"engine": engine, "grid": grid, "window": window},
+        MEMORY_WINDOWS,
         "3. Peak memory vs number of steps (float64, M1)",
-        [
-            "engine",
-            "window",
-            "steps",
-            "after setup [MiB]",
-            "peak [MiB]",
-            "run adds [MiB]",
-            "ru_maxrss [MiB]",
-            "wall [s]",
-        ],
-        table,
         f"Each row is a fresh child process (`{Path(__file__).name} --child ...`, same grid as "
         f"section 1, transient {TRANSIENT:g}) making one call (JAX: compile + run). Peak and "
-        f"setup (after imports and grid construction) are the child's {source}. ru_maxrss is "
+        "setup (after imports and grid construction) are the child's {source}. ru_maxrss is "
         "shown as well, but on Linux it is inherited across fork + execve, so in a child it "
         "cannot drop below the parent's peak at spawn time and does not isolate the child.",
+        maxrss=True,
     )
 
 
-def peak_rss_mib() -> tuple[float, float | None]:
-    """``(ru_maxrss, VmHWM)`` of this process in MiB; VmHWM is None where /proc is missing.
-
-    On Linux ``ru_maxrss`` is carried across fork + execve, so a child's value is never below
-    its parent's peak at the time of the spawn (here: a parent holding JAX and the section-1
-    results). ``VmHWM`` belongs to the child's own address space (reset by execve), so it is the
-    child's true peak; both are reported.
-    """
-    kib = 1024.0 if sys.platform != "darwin" else 1024.0 * 1024.0  # ru_maxrss unit
-    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / kib
-    try:
-        for text in Path("/proc/self/status").read_text().splitlines():
-            if text.startswith("VmHWM:"):
-                return maxrss, float(text.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return maxrss, None
-
-
-def child_main(engine: str, grid: tuple[int, int], window: float) -> None:
+def child_main(spec: dict) -> None:
     """Hidden mode: one run in this (fresh) process, then print its peak RSS as JSON."""
-    cfg = make_config(grid, mechanism=1, alpha=-0.6, dtype="float64", window=window)
-    case = jax_case(cfg) if engine == "jax" else numpy_case(cfg)
-    setup_maxrss, setup_hwm = peak_rss_mib()
-    wall, _ = timed(case.call)
-    maxrss, hwm = peak_rss_mib()
-    out = {
-        "steps": cfg.n_transient + cfg.n_window,
-        "wall": wall,
-        "setup_maxrss_mib": setup_maxrss,
-        "maxrss_mib": maxrss,
-        # the child's own high-water mark where the OS gives one, else ru_maxrss
-        "setup_mib": setup_hwm if setup_hwm is not None else setup_maxrss,
-        "peak_mib": hwm if hwm is not None else maxrss,
-        "peak_source": "VmHWM" if hwm is not None else "ru_maxrss",
-    }
-    print(json.dumps(out))
+    cfg = make_config(tuple(spec["grid"]), mechanism=1, alpha=-0.6, dtype="float64",
+                      window=spec["window"])  # fmt: skip
+    case = jax_case(cfg) if spec["engine"] == "jax" else numpy_case(cfg)
+    common.child_measure(case.call, cfg.n_transient + cfg.n_window)
 
 
 # ---------------------------------------------------------------------------------------------
 
 
-def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small grid (10 vbar x 40 ICs)")
-    ap.add_argument("--repeats", type=int, default=3, help="timed repeats, best kept (3)")
-    ap.add_argument("--markdown", type=Path, metavar="PATH", help="also write tables here")
-    ap.add_argument("--child", choices=("jax", "numpy"), help=argparse.SUPPRESS)
-    ap.add_argument("--child-grid", type=int, nargs=2, default=FULL_GRID, help=argparse.SUPPRESS)
-    ap.add_argument("--child-window", type=float, default=100.0, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
-    if args.repeats < 1:
-        ap.error("--repeats must be >= 1")
-    return args
-
-
 def main(argv: Sequence[str] | None = None) -> None:
-    args = parse_args(argv)
+    args = common.parse_args(argv, __doc__, quick_help="small grid (10 vbar x 40 ICs)",
+                             repeats=3)  # fmt: skip
     if args.child:
-        child_main(args.child, tuple(args.child_grid), args.child_window)
+        child_main(json.loads(args.child))
         return
     grid = QUICK_GRID if args.quick else FULL_GRID
-    t0 = time.perf_counter()
-    parts: list[str] = []
-
-    def emit(text: str) -> None:
-        parts.append(text)
-        print(text, flush=True)
-
-    emit("# Euler engine benchmark" + (" (--quick)" if args.quick else "") + "\n")
-    emit(machine_info())
+    report = common.Report()
+    report.emit("# Euler engine benchmark" + (" (--quick)" if args.quick else "") + "\n")
+    report.emit(machine_info())
     fig4b, m1 = bench_fig4b(grid, args.repeats)
-    emit(fig4b)
-    emit(bench_mechanisms(grid, args.repeats, m1))
-    emit(bench_memory(grid))
-    emit(f"Total benchmark time: {time.perf_counter() - t0:.1f} s\n")
-    if args.markdown:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text("\n".join(parts))
-        print(f"wrote {args.markdown}", flush=True)
+    report.emit(fig4b)
+    report.emit(bench_mechanisms(grid, args.repeats, m1))
+    report.emit(bench_memory(grid))
+    report.total()
+    report.write(args.markdown)
 
 
 if __name__ == "__main__":

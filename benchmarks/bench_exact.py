@@ -20,7 +20,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import sys
@@ -35,7 +34,8 @@ from legjax import config
 from legjax.engine import exact, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_euler import render  # noqa: E402  (one table renderer for both benchmarks)
+import common  # noqa: E402  (the benchmarks' shared scaffolding)
+from common import render  # noqa: E402
 
 FULL_GRID = (50, 200)  # (vbar, ICs per start), the Fig. 4 caption
 QUICK_GRID = (10, 40)
@@ -75,19 +75,6 @@ def leg_cycles(cfg) -> float:
     return 2.0 * float(per_vbar.sum()) * len(cfg.x0) * len(cfg.starts) * len(cfg.alpha)
 
 
-def measure(call, repeats: int) -> tuple[float, float, dict[str, np.ndarray]]:
-    """(best wall after the first call, first call, results), seconds."""
-    t0 = time.perf_counter()
-    out = call()
-    first = time.perf_counter() - t0
-    walls = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        call()
-        walls.append(time.perf_counter() - t0)
-    return min(walls), first, out
-
-
 def agreement(ex: dict[str, np.ndarray], eu: dict[str, np.ndarray]) -> str:
     pa, pb = ex["phase"][:, 0].astype(float), eu["phase"][:, 0].astype(float)
     both = np.isfinite(pa) & np.isfinite(pb)
@@ -106,7 +93,8 @@ def compare(grid, mechanism: int, alpha: float, dtype: str, repeats: int) -> lis
     for method in ("euler", "exact"):
         print(f"  M{mechanism} {dtype} {method} ...", file=sys.stderr, flush=True)
         cfg = make_config(grid, method, mechanism, alpha, dtype)
-        timings[method] = (cfg, *measure(engine_call(cfg), repeats))
+        t = common.measure(engine_call(cfg), repeats, warmup=True)
+        timings[method] = (cfg, t.wall, t.first, t.results)
     rows = []
     base = timings["euler"][1]
     for method in ("exact", "euler"):
@@ -127,12 +115,9 @@ def compare(grid, mechanism: int, alpha: float, dtype: str, repeats: int) -> lis
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small grid (10 vbar x 40 ICs)")
-    ap.add_argument("--repeats", type=int, default=5, help="timed calls after the first (5)")
-    args = ap.parse_args(argv)
-    if args.repeats < 1:
-        ap.error("--repeats must be >= 1")
+    args = common.parse_args(argv, __doc__, quick_help="small grid (10 vbar x 40 ICs)",
+                             repeats=5, repeats_help="timed calls after the first (5)",
+                             markdown=False)  # fmt: skip
     grid = QUICK_GRID if args.quick else FULL_GRID
     import jax
 

@@ -22,11 +22,9 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,19 +35,18 @@ from legjax import config
 from legjax.engine import reference, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import bench_euler  # noqa: E402
-from bench_euler import (  # noqa: E402  (the shared helpers of the Euler benchmark)
-    Case,
+import common  # noqa: E402  (the benchmarks' shared scaffolding)
+from bench_euler import Case  # noqa: E402  (one timed workload, as in the Euler benchmark)
+from common import (  # noqa: E402
     Timing,
     agreement,
     fmt_rate,
     fmt_ratio,
     fmt_s,
+    host_note,
     machine_info,
     measure,
-    peak_rss_mib,
     render,
-    timed,
 )
 
 FULL_GRID = (50, 100)  # (vbar, seeded initial states), the Fig. 2 caption
@@ -154,16 +151,6 @@ def grid_text(grid: tuple[int, int], case: Case) -> str:
     )
 
 
-def host_note() -> str:
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    load = " / ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
-    return (
-        f"Note: timed on a {usable}-core machine that may be shared with other jobs (load "
-        f"average 1/5/15 min at start: {load}); walls are best-of-N to damp interference, "
-        "but absolute numbers can still vary between runs.\n"
-    )
-
-
 # ---------------------------------------------------------------------------------------------
 # the two sections
 
@@ -240,106 +227,45 @@ def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bo
     return text, identical
 
 
-def run_child(engine: str, grid: tuple[int, int], window: float) -> dict[str, float]:
-    return bench_euler.run_child(engine, grid, window, script=__file__)
-
-
 def bench_memory(grid: tuple[int, int]) -> str:
-    rows = []
-    source = "ru_maxrss"
-    for engine in ("jax", "numpy"):
-        for window in MEMORY_WINDOWS:
-            print(f"  memory {engine:5s} window {window:g} ...", file=sys.stderr, flush=True)
-            r = run_child(engine, grid, window)
-            source = str(r["peak_source"])
-            rows.append(
-                [
-                    "JAX" if engine == "jax" else "numpy",
-                    f"{window:g}",
-                    f"{int(r['steps']):,}",
-                    f"{r['setup_mib']:.0f}",
-                    f"{r['peak_mib']:.0f}",
-                    f"{r['peak_mib'] - r['setup_mib']:+.0f}",
-                    fmt_s(r["wall"]),
-                ]
-            )
-    return render(
+    return common.memory_table(
+        __file__,
+        lambda engine, window: {"engine": engine, "grid": grid, "window": window},
+        MEMORY_WINDOWS,
         "2. Peak memory vs number of steps (float64, hexapod)",
-        [
-            "engine",
-            "window",
-            "steps",
-            "after setup [MiB]",
-            "peak [MiB]",
-            "run adds [MiB]",
-            "wall [s]",
-        ],
-        rows,
         f"Each row is a fresh child process (`{Path(__file__).name} --child ...`, same grid as "
         f"section 1, transient {TRANSIENT:g}) making one call (JAX: compile + run). Peak and "
-        f"setup (after imports and grid construction) are the child's {source} "
-        "(see `bench_euler.peak_rss_mib`).",
+        "setup (after imports and grid construction) are the child's {source} "
+        "(see `common.peak_rss_mib`).",
     )
 
 
-def child_main(engine: str, grid: tuple[int, int], window: float) -> None:
+def child_main(spec: dict) -> None:
     """Hidden mode: one run in this (fresh) process, then print its peak RSS as JSON."""
-    cfg = make_config(grid, dtype="float64", window=window)
-    case = jax_case(cfg) if engine == "jax" else numpy_case(cfg)
-    setup_maxrss, setup_hwm = peak_rss_mib()
-    wall, _ = timed(case.call)
-    maxrss, hwm = peak_rss_mib()
-    out = {
-        "steps": cfg.n_transient + cfg.n_window,
-        "wall": wall,
-        "setup_mib": setup_hwm if setup_hwm is not None else setup_maxrss,
-        "peak_mib": hwm if hwm is not None else maxrss,
-        "peak_source": "VmHWM" if hwm is not None else "ru_maxrss",
-    }
-    print(json.dumps(out))
+    cfg = make_config(tuple(spec["grid"]), dtype="float64", window=spec["window"])
+    case = jax_case(cfg) if spec["engine"] == "jax" else numpy_case(cfg)
+    common.child_measure(case.call, cfg.n_transient + cfg.n_window)
 
 
 # ---------------------------------------------------------------------------------------------
 
 
-def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small grid (10 vbar x 20 ICs)")
-    ap.add_argument("--repeats", type=int, default=3, help="timed repeats, best kept (3)")
-    ap.add_argument("--markdown", type=Path, metavar="PATH", help="also write tables here")
-    ap.add_argument("--child", choices=("jax", "numpy"), help=argparse.SUPPRESS)
-    ap.add_argument("--child-grid", type=int, nargs=2, default=FULL_GRID, help=argparse.SUPPRESS)
-    ap.add_argument("--child-window", type=float, default=WINDOW, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
-    if args.repeats < 1:
-        ap.error("--repeats must be >= 1")
-    return args
-
-
 def main(argv: Sequence[str] | None = None) -> None:
-    args = parse_args(argv)
+    args = common.parse_args(argv, __doc__, quick_help="small grid (10 vbar x 20 ICs)",
+                             repeats=3)  # fmt: skip
     if args.child:
-        child_main(args.child, tuple(args.child_grid), args.child_window)
+        child_main(json.loads(args.child))
         return
     grid = QUICK_GRID if args.quick else FULL_GRID
-    t0 = time.perf_counter()
-    parts: list[str] = []
-
-    def emit(text: str) -> None:
-        parts.append(text)
-        print(text, flush=True)
-
-    emit("# Network (Fig. 2) benchmark" + (" (--quick)" if args.quick else "") + "\n")
-    emit(host_note())
-    emit(machine_info())
+    report = common.Report()
+    report.emit("# Network (Fig. 2) benchmark" + (" (--quick)" if args.quick else "") + "\n")
+    report.emit(host_note())
+    report.emit(machine_info())
     fig2, identical = bench_fig2(grid, args.repeats, full=not args.quick)
-    emit(fig2)
-    emit(bench_memory(grid))
-    emit(f"Total benchmark time: {time.perf_counter() - t0:.1f} s\n")
-    if args.markdown:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text("\n".join(parts))
-        print(f"wrote {args.markdown}", flush=True)
+    report.emit(fig2)
+    report.emit(bench_memory(grid))
+    report.total()
+    report.write(args.markdown)
     if not identical:
         sys.exit("float64 JAX and numpy results differ: the timings are not of one computation")
 

@@ -32,14 +32,10 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import subprocess
 import sys
-import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -48,21 +44,22 @@ from legjax import config
 from legjax.engine import exact, simulate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_euler import (  # noqa: E402  (the shared helpers of the Euler benchmark)
+import common  # noqa: E402  (the benchmarks' shared scaffolding)
+from bench_euler import jax_case, numpy_case  # noqa: E402  (the Euler workloads)
+from bench_exact import leg_cycles  # noqa: E402
+from common import (  # noqa: E402
     agreement,
     fmt_rate,
     fmt_ratio,
     fmt_s,
-    jax_case,
+    host_note,
     machine_info,
     measure,
-    numpy_case,
     peak_rss_mib,
     render,
+    rss_fields,
     timed,
 )
-from bench_exact import leg_cycles  # noqa: E402
-from bench_network import host_note  # noqa: E402
 
 Grid = tuple[int, int, int]  # (n_vbar, n_alpha, n_ic)
 
@@ -186,18 +183,8 @@ def run_child(
     """One measurement in a fresh process (``--child``). mode: "twice" (first call, i.e.
     compile + run, then a timed second call), "once" (one call) or "head" (compile on the
     first chunk, then one timed call over the whole grid)."""
-    cmd = [
-        sys.executable,
-        str(Path(__file__).resolve()),
-        "--child",
-        json.dumps(
-            {"method": method, "grid": grid, "window": window, "chunk": chunk, "mode": mode}
-        ),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"child {cmd} failed ({proc.returncode}):\n{proc.stderr}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    spec = {"method": method, "grid": grid, "window": window, "chunk": chunk, "mode": mode}
+    return common.run_child(__file__, spec)
 
 
 def child_main(spec: dict) -> None:
@@ -205,14 +192,14 @@ def child_main(spec: dict) -> None:
         tuple(spec["grid"]), method=spec["method"], window=spec["window"], chunk=spec["chunk"]
     )
     full, head = engine_calls(cfg)
-    setup_maxrss, setup_hwm = peak_rss_mib()
+    setup = peak_rss_mib()
     if spec["mode"] == "head":
         first, _ = timed(head)
         wall, out = timed(full)
     else:
         first, out = timed(full)
         wall = timed(full)[0] if spec["mode"] == "twice" else None
-    maxrss, hwm = peak_rss_mib()
+    mem = rss_fields(setup, peak_rss_mib())
     n_events, what = events(cfg, out) if cfg.method == "exact" else (0.0, "")
     print(
         json.dumps(
@@ -225,9 +212,7 @@ def child_main(spec: dict) -> None:
                 "events": n_events,
                 "events_what": what,
                 "cycles": int(np.sum(out["cycles"])),
-                "setup_mib": setup_hwm if setup_hwm is not None else setup_maxrss,
-                "peak_mib": hwm if hwm is not None else maxrss,
-                "peak_source": "VmHWM" if hwm is not None else "ru_maxrss",
+                **{k: mem[k] for k in ("setup_mib", "peak_mib", "peak_source")},
             }
         )
     )
@@ -416,7 +401,7 @@ def bench_grid_scaling(sizes: list[Grid], chunk: int, methods: Sequence[str]) ->
         f"Grids {', '.join(f'{g[0]}x{g[1]}x{g[2]}' for g in sizes)} (vbar x alpha x ICs), chunk "
         f"{chunk:,} runs for all. Each row a fresh child process: the first call compiles and "
         "runs, the second is timed after compilation. Peak and setup (after imports and grid "
-        "construction) are the child's VmHWM (see `bench_euler.peak_rss_mib`).",
+        "construction) are the child's VmHWM (see `common.peak_rss_mib`).",
     )
 
 
@@ -483,20 +468,9 @@ def bench_step_scaling(grid: Grid, chunk: int, methods: Sequence[str]) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small grids (smoke test, < 1 min)")
-    ap.add_argument("--repeats", type=int, default=2, help="timed repeats, best kept (2)")
-    ap.add_argument("--markdown", type=Path, metavar="PATH", help="also write tables here")
-    ap.add_argument("--child", metavar="JSON", help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
-    if args.repeats < 1:
-        ap.error("--repeats must be >= 1")
-    return args
-
-
 def main(argv: Sequence[str] | None = None) -> None:
-    args = parse_args(argv)
+    args = common.parse_args(argv, __doc__, quick_help="small grids (smoke test, < 1 min)",
+                             repeats=2)  # fmt: skip
     if args.child:
         child_main(json.loads(args.child))
         return
@@ -505,31 +479,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     sizes, size_chunk = QUICK_SCALING if q else SCALING
     chunk_grid, chunks = QUICK_CHUNKS if q else CHUNKS
     step_grid, step_chunk = QUICK_STEPS if q else STEPS
-    t0 = time.perf_counter()
-    parts: list[str] = []
-
-    def emit(text: str) -> None:
-        parts.append(text)
-        print(text, flush=True)
-
-    emit("# Dense sweep and scaling benchmark" + (" (--quick)" if q else "") + "\n")
-    emit(host_note())
-    emit(machine_info())
+    report = common.Report()
+    report.emit("# Dense sweep and scaling benchmark" + (" (--quick)" if q else "") + "\n")
+    report.emit(host_note())
+    report.emit(machine_info())
     sub_text, rates = bench_subsample(sub, args.repeats)
-    emit(bench_dense(dense, QUICK_DENSE_CHUNKS if q else DENSE_CHUNKS, rates, full=not q))
-    emit(sub_text)
+    report.emit(bench_dense(dense, QUICK_DENSE_CHUNKS if q else DENSE_CHUNKS, rates, full=not q))
+    report.emit(sub_text)
     # --quick: the scaling tables for Euler only (fewer child processes; section 1 runs the
     # exact engine in a child all the same)
     methods = ("euler",) if q else ("exact", "euler")
-    emit(bench_grid_scaling(sizes, size_chunk, methods))
-    emit(bench_chunk_scaling(chunk_grid, chunks, methods))
-    emit(bench_step_scaling(step_grid, step_chunk, methods))
+    report.emit(bench_grid_scaling(sizes, size_chunk, methods))
+    report.emit(bench_chunk_scaling(chunk_grid, chunks, methods))
+    report.emit(bench_step_scaling(step_grid, step_chunk, methods))
     load = " / ".join(f"{v:.2f}" for v in os.getloadavg())
-    emit(f"Total benchmark time: {time.perf_counter() - t0:.1f} s; load average at end: {load}\n")
-    if args.markdown:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text("\n".join(parts))
-        print(f"wrote {args.markdown}", flush=True)
+    report.total(f"; load average at end: {load}")
+    report.write(args.markdown)
 
 
 if __name__ == "__main__":

@@ -486,9 +486,9 @@ def plot_compression(charts, out) -> Path:
         mech = ds.attrs.get("mechanism", "?")
         ax.set_title(f"M{mech}: fraction within {ds.attrs.get('band', 0.05):g} of "
                      r"$\bar v/(\bar v+1)$", fontsize=9)  # fmt: skip
-        ax.set_xlabel(r"$\bar v$")
-        ax.set_ylabel(rf"$\alpha_{mech}$")
-    fig.colorbar(mesh, ax=axes[0, -1], label="phase compression")
+        ax.set_xlabel(r"normalized speed $\bar v = |v_r|/v_p$")
+        ax.set_ylabel(rf"coupling strength $\alpha_{mech}$ (position units)")
+    fig.colorbar(mesh, ax=axes[0, -1], label="phase compression (fraction of starts)")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

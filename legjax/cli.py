@@ -58,8 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
                    "cores (run in CI)")  # fmt: skip
     r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "
-                   "into docs/img/ unless -o (charts 100 x 100: a few minutes; with --quick "
-                   "about 30 s)")  # fmt: skip
+                   "into docs/img/ unless -o (charts 100 x 100: about 2 minutes; with --quick "
+                   "under a minute)")  # fmt: skip
     r.add_argument("-o", "--output", help="folder for the PNGs (default: results/reproduce, "
                    "with --gallery docs/img)")  # fmt: skip
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -129,7 +129,8 @@ def select(ds, *, alpha=None, vbar=None, leg=None, start=None):
                     f"{dim} {float(w):g} is not in the cube "
                     f"({dim}: {have.min():g} .. {have.max():g}, {len(have)} values)"
                 )
-            idx.append(k)
+            if k not in idx:  # a value named twice is shown once
+                idx.append(k)
         picks[dim] = idx
     for dim, want in (("leg", leg), ("start", start)):
         if want is None:
@@ -143,7 +144,7 @@ def select(ds, *, alpha=None, vbar=None, leg=None, start=None):
         bad = [w for w in want if str(w) not in have]
         if bad:
             raise CubeError(f"{dim} {bad[0]!r} is not in the cube ({dim}: {', '.join(have)})")
-        picks[dim] = [have.index(str(w)) for w in want]
+        picks[dim] = list(dict.fromkeys(have.index(str(w)) for w in want))
     return ds.isel(picks)
 
 

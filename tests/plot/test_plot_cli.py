@@ -66,6 +66,7 @@ def test_select_picks_nearest_alpha_and_named_start(figs):
     assert sub["start"].values.tolist() == ["protraction"]
     density.plot_cube(sub, "unused.png")
     assert len(_images(figs[0])) == 1
+    assert density.select(_cube(), alpha=[0.1, 0.1])["alpha"].size == 1  # named twice: once
 
 
 @pytest.mark.parametrize("kw, says", [
@@ -92,3 +93,6 @@ def test_cli_plot_selection_and_bad_input(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("legjax: error:") and err.count("\n") == 1, err
     assert not (tmp_path / "x.nc").exists()
+    # a negative value is read as a value, not as an option (argparse < 3.13 would refuse it)
+    assert cli.main(["plot", str(path), "--alpha", "-0.6"]) == 2
+    assert "alpha -0.6 is not in the cube" in capsys.readouterr().err

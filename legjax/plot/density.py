@@ -148,6 +148,17 @@ def select(ds, *, alpha=None, vbar=None, leg=None, start=None):
     return ds.isel(picks)
 
 
+def _meta(ds) -> str:
+    """How a cube was made, for a title: method, dt and the number of starts where it has
+    them (a theory cube has neither dt nor an ``ic`` dim)."""
+    parts = [str(ds.attrs.get("method", ""))]
+    if "dt" in ds.attrs and ds.attrs.get("method") != "theory":
+        parts.append(f"dt = {ds.attrs['dt']}")
+    if "ic" in ds.sizes:
+        parts.append(f"{ds.sizes['ic']} ICs")
+    return ", ".join(p for p in parts if p)
+
+
 def _curve_label(leg: str) -> str:
     return {"L2": r"Sect. 6: $\bar v/(\bar v+1)$", "L1": r"Sect. 6: $2\bar v/(\bar v+1)$ mod 1",
             "R3": "Sect. 6: 1/2"}.get(leg, "Sect. 6")  # fmt: skip
@@ -224,8 +235,7 @@ def plot_network(ds, out: str | Path, *, alpha=None, vmax_quantile: float = 0.99
     colorbar(fig, mesh, axes)
     scale = alpha_title(ds, alphas[0]) if len(alphas) == 1 else (
         f"coupling scale x the {ds.attrs.get('scaled_groups', 'all')} couplings")  # fmt: skip
-    meta = (f"{ds.attrs.get('network', '')} network, {scale}, {ds.attrs.get('method', '')}, "
-            f"dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs")  # fmt: skip
+    meta = f"{ds.attrs.get('network', '')} network, {scale}, {_meta(ds)}"
     fig.suptitle(f"p($\\phi^*$) ({meta})", fontsize=10)
     return _save(fig, out)
 
@@ -273,7 +283,7 @@ def plot_cube(ds, out: str | Path, *, vmax_quantile: float = 0.99) -> Path:
             ax.set_title(f"{alpha_title(ds, a)}, {what}", fontsize=9)
     if not lines:
         colorbar(fig, mesh, axes)
-    meta = f"{ds.attrs.get('method', '')}, dt = {ds.attrs.get('dt', '')}, {ds.sizes['ic']} ICs"
+    meta = _meta(ds)
     who = f"M{ds.attrs['mechanism']}, " if "mechanism" in ds.attrs else ""
     fig.suptitle(f"p($\\phi^*$) ({who}{meta})", fontsize=10)
     return _save(fig, out)

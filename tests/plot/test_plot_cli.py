@@ -96,3 +96,11 @@ def test_cli_plot_selection_and_bad_input(tmp_path, capsys):
     # a negative value is read as a value, not as an option (argparse < 3.13 would refuse it)
     assert cli.main(["plot", str(path), "--alpha", "-0.6"]) == 2
     assert "alpha -0.6 is not in the cube" in capsys.readouterr().err
+
+
+def test_theory_cube_without_ic_plots(figs):
+    """A theory cube has no ``ic`` dim and no dt: its title used to raise KeyError('ic')."""
+    ds = _cube().drop_vars("x0")
+    ds.attrs.update(method="theory")
+    density.plot_cube(ds, "unused.png")
+    assert "theory" in figs[0].get_suptitle() and "ICs" not in figs[0].get_suptitle()

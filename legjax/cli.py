@@ -31,16 +31,37 @@ def _parser() -> argparse.ArgumentParser:
                     help="recompute, even over OUT or OUT.parts/ of another config")  # fmt: skip
     sw.add_argument("--keep-chunks", action="store_true",
                     help="keep the sweep directory OUT.parts/ after writing the cube")  # fmt: skip
-    pl = sub.add_parser("plot", help="draw a cube (Figs. 2, 4B1) or a chart (Figs. 4A-6A)")
+    pl = sub.add_parser("plot", help="draw a cube (Figs. 2, 4B1) or a chart (Figs. 4A-6A)",
+                        description="Draw a cube: one panel per alpha (columns) and start or "
+                        "leg (rows) with one grey scale, or a chart (Figs. 4A-6A). The "
+                        "selection options take comma-separated values.")  # fmt: skip
     pl.add_argument("cube")
-    pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
+    pl.add_argument("-o", "--output", help="image path, .png/.pdf/.svg/... (default: the "
+                    "cube's path with .png)")  # fmt: skip
+    pl.add_argument("--alpha", type=_values(float), help="alpha(s) to show, nearest grid value "
+                    "(default: all, one panel each)")  # fmt: skip
+    pl.add_argument("--vbar", type=_values(float), help="speed(s): draw p(phi) at up to 3 "
+                    "speeds instead of the vbar-phi image (default: all)")  # fmt: skip
+    pl.add_argument("--leg", type=_values(str), help="leg(s) of a network cube (default: all)")
+    pl.add_argument("--start", type=_values(str), help="start family/families of a pair cube: "
+                    "retraction, protraction (default: both)")  # fmt: skip
+    pl._negative_number_matcher = re.compile(r"^-\.?\d")  # "--alpha -0.6,-1.5" (see fig3)
     _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
                  "cube path (default: output.path with -theory.nc)")  # fmt: skip
     _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return maps "
                  "(Figs. 4A, 5A, 6A)", "chart path (default: output.path)")  # fmt: skip
-    r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs")
-    r.add_argument("--quick", action="store_true", help="reduced grids (minutes; run in CI)")
-    r.add_argument("-o", "--output", default="results/reproduce", help="folder for the PNGs")
+    r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs",
+                       description="Every figure panel of the paper as PNGs. The full run "
+                       "(the shipped configs) takes about 85 minutes on 2 cores, 72 of them "
+                       "the 400 x 400 M3 chart (docs/reproduction.md); --quick about 1 "
+                       "minute.")  # fmt: skip
+    r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
+                   "cores (run in CI)")  # fmt: skip
+    r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "
+                   "into docs/img/ unless -o (charts 100 x 100: about 2 minutes; with --quick "
+                   "under a minute)")  # fmt: skip
+    r.add_argument("-o", "--output", help="folder for the PNGs (default: results/reproduce, "
+                   "with --gallery docs/img)")  # fmt: skip
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
@@ -77,6 +98,18 @@ def _numbers(kind):
             msg = f"not {what} or a comma-separated list of them: {text!r}"
             raise argparse.ArgumentTypeError(msg) from None
         return vals[0] if len(vals) == 1 else vals
+
+    return parse
+
+
+def _values(kind):
+    """argparse type: "0.5,1" -> [0.5, 1.0] (a selection of coordinate values)."""
+
+    def parse(text: str):
+        try:
+            return [kind(v.strip()) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a comma-separated list: {text!r}") from None
 
     return parse
 
@@ -175,7 +208,8 @@ def _chart(args) -> int:
 def _reproduce(args) -> int:
     from legjax import reproduce
 
-    bar, _ = _bar(args, len(reproduce.panels(args.quick)), "figure", "reproduce")
+    todo = (reproduce.gallery_panels if args.gallery else reproduce.panels)(args.quick)
+    bar, _ = _bar(args, len(todo), "figure", "reproduce")
     t0 = time.perf_counter()
 
     def progress(done, total, name):
@@ -183,14 +217,20 @@ def _reproduce(args) -> int:
             bar.set_postfix_str(name)
             bar.update(done - bar.n)
 
+    out = args.output or (reproduce.DOCS_IMG if args.gallery else "results/reproduce")
     try:
-        written = reproduce.reproduce(args.output, quick=args.quick, progress=progress)
+        if args.gallery:
+            n = len(reproduce.gallery(out, quick=args.quick, progress=progress))
+        else:
+            written = reproduce.reproduce(out, quick=args.quick, progress=progress)
+            n = sum(len(v) for v in written.values())
     finally:
         if bar is not None:
             bar.close()
-    n = sum(len(v) for v in written.values())
-    print(f"wrote {n} panels to {args.output} in {time.perf_counter() - t0:.0f} s "
-          f"({'quick' if args.quick else 'full'} grids; timings.txt per figure)")  # fmt: skip
+    what = "gallery images" if args.gallery else "panels"
+    print(f"wrote {n} {what} to {out} in {time.perf_counter() - t0:.0f} s "
+          f"({'quick' if args.quick else 'full'} grids"
+          f"{'' if args.gallery else '; timings.txt per figure'})")  # fmt: skip
     return 0
 
 
@@ -262,18 +302,28 @@ def _plot(args) -> int:
     import legjax
     from legjax.cube.io import CubeError
     from legjax.plot import plot_cube
+    from legjax.plot.density import image_formats, select
 
+    out = Path(args.output or Path(args.cube).with_suffix(".png"))
+    if out.suffix.lstrip(".").lower() not in image_formats():
+        raise CubeError(f"output {out} is not an image: use one of "
+                        f".{', .'.join(image_formats())} (-o x.png)")  # fmt: skip
     ds = legjax.open_cube(args.cube)
+    picks = dict(alpha=args.alpha, vbar=args.vbar, leg=args.leg, start=args.start)
     if ds.attrs.get("kind") == "chart":
+        if any(v is not None for v in picks.values()):
+            raise CubeError("--alpha, --vbar, --leg, --start select slices of a cube, not of "
+                            f"a chart ({args.cube})")  # fmt: skip
         from legjax.plot.chart import plot_chart
 
-        out = plot_chart(ds, args.output or Path(args.cube).with_suffix(".png"))
-        print(f"wrote {out}")
+        print(f"wrote {plot_chart(ds, out)}")
         return 0
     if "density" not in ds:
         raise CubeError(f"{args.cube} holds no density variable: not a legjax cube or chart")
-    out = plot_cube(ds, args.output or Path(args.cube).with_suffix(".png"))
-    print(f"wrote {out}")
+    if args.vbar is not None and len(args.vbar) > 3:
+        raise CubeError(f"--vbar takes at most 3 speeds (got {len(args.vbar)}); leave it out "
+                        "for the vbar-phi image")  # fmt: skip
+    print(f"wrote {plot_cube(select(ds, **picks), out)}")
     return 0
 
 
@@ -290,9 +340,12 @@ def _info(args) -> int:
             print(f"  {name}: {len(v)} values" + (f", {v[0]} .. {v[-1]}" if len(v) else ""))
     print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
     if "status" in ds:
-        st = ds["status"].values
-        print("status: " + ", ".join(f"{n} {int((st == k).sum())}"
-                                     for k, n in enumerate(reduce.STATUS)))  # fmt: skip
+        st = ds["status"]
+        # each cube's own flags (a chart's statuses are not a sweep's)
+        names = st.attrs.get("flag_meanings", " ".join(reduce.STATUS)).split()
+        vals = st.attrs.get("flag_values", range(len(names)))
+        print("status: " + ", ".join(f"{n} {int((st.values == k).sum())}"
+                                     for k, n in zip(vals, names, strict=True)))  # fmt: skip
     for k, v in ds.attrs.items():
         if k not in ("config", "network_toml"):
             print(f"  {k}: {v}")

@@ -249,9 +249,6 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
 
     method = _choice("integrate.method", integ["method"], METHODS)
     exact = method == "exact"
-    if exact and network is not None:
-        raise ConfigError('integrate.method = "exact" handles the pair preset only (its event '
-                          'engine follows one receiver); networks use "euler"')  # fmt: skip
     if exact:  # recorded in the exact cube's config; Euler configs keep their old hashes
         integ.setdefault("max_events", OPTIONAL["integrate"]["max_events"])
     max_events = integ.get("max_events", OPTIONAL["integrate"]["max_events"])

@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 from legjax.config import Config
 from legjax.cube import io
-from legjax.engine import exact, simulate
+from legjax.engine import exact, exact_network, simulate
 
 
 def run_sweep(
@@ -29,7 +29,8 @@ def run_sweep(
         executor = cluster.DaskExecutor(cfg.address, cfg.workers)
     kw = {"store": store, "executor": executor}
     if cfg.method == "exact":
-        results, shape = exact.run_sweep_results(cfg, progress=progress, **kw)
+        engine = exact if cfg.network is None else exact_network
+        results, shape = engine.run_sweep_results(cfg, progress=progress, **kw)
         # No time step: dt is recorded as NaN (the key stays, so every cube has the same
         # attributes); max_events bounds the switches per cycle.
         extra = {"dt": float("nan"), "max_events": cfg.max_events}

@@ -99,7 +99,6 @@ def test_network_validation_names_the_problem(net, match):
         ({"sweep": {"group": "nope"}}, "group"),
         ({"sweep": {"ic": {"num": 5, "start": ["retraction"]}}}, "pair preset"),
         ({"sweep": {"ic": {"num": 0}}}, "num"),
-        ({"integrate": {"method": "exact"}}, "pair preset only"),
         ({"sweep": {"ic": 5}}, "must be a table"),
         ({"sweep": {"ic": {"nmu": 5}}}, "unknown key sweep.ic.nmu"),
     ],

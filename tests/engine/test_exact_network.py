@@ -1,0 +1,232 @@
+"""The exact event-driven network engine (``legjax.engine.exact_network``,
+``docs/exact-network-spec.md``) against independent oracles: today's exact pair engine, a
+rational-arithmetic reference written here from the spec, the closed-form uncoupled period and
+Euler's first-order convergence."""
+
+from fractions import Fraction as F
+
+import jax
+import numpy as np
+import pytest
+
+from legjax import config
+from legjax.engine import exact, simulate
+from legjax.engine import exact_network as en
+
+CHAIN = [  # configs/network_custom.toml's chain: M1 + M2 forward, M3 backward
+    {"mechanism": 1, "from": "hind", "to": "middle", "alpha": -0.6},
+    {"mechanism": 2, "from": "hind", "to": "middle", "alpha": 0.25},
+    {"mechanism": 1, "from": "middle", "to": "front", "alpha": -0.6},
+    {"mechanism": 2, "from": "middle", "to": "front", "alpha": 0.25},
+    {"mechanism": 3, "from": "front", "to": "middle", "alpha": 0.5},
+    {"mechanism": 3, "from": "middle", "to": "hind", "alpha": 0.5},
+]
+TWO_WAY = [  # L1 <-> L2 with several mechanisms each way
+    {"mechanism": 1, "from": "A", "to": "B", "alpha": -0.6},
+    {"mechanism": 2, "from": "A", "to": "B", "alpha": 0.25},
+    {"mechanism": 3, "from": "B", "to": "A", "alpha": 0.5},
+    {"mechanism": 3, "from": "A", "to": "B", "alpha": 0.25},
+]
+
+
+def net_cfg(legs, couplings, ref, vbar, num, **integ):
+    return config.from_dict({
+        "network": {"preset": "custom", "legs": legs, "couplings": couplings, "reference": ref},
+        "sweep": {"vbar": vbar, "ic": {"num": num, "seed": 3}},
+        "integrate": {"method": "exact", "transient": 0.0, "window": 40.0, **integ},
+    })  # fmt: skip
+
+
+# ---- rational reference (M1, M2 position window, M3; no chatter) ---------------------------
+
+
+def rational_events(x0, prot0, vbar, alpha, t_end, *, vp=F(1), iaep=F(1), ipep=F(-1), c=F(1, 10)):
+    """Every switch ``(t, leg, kind)`` (kind 1 onset, 0 to retraction) up to ``t_end`` in exact
+    arithmetic, straight from the spec's prose: simultaneous rounds on thresholds from the
+    round's start state; M2 on while retracting with ``lo < x <= hi``; the next event is the
+    first threshold meeting or window crossing. Raises on chatter (tests avoid it)."""
+    L = len(x0)
+    x, prot, t = list(x0), list(prot0), F(0)
+    D, ur, lo, hi = iaep - ipep, vbar * vp, (1 - c) * iaep, iaep
+    a = [[[F(alpha[k][j][i]) for i in range(L)] for j in range(L)] for k in range(3)]
+
+    def pep(i):
+        p = ipep
+        for j in range(L):
+            if prot[j]:
+                p += a[0][j][i]
+            else:
+                p += a[1][j][i] * (1 if lo < x[j] <= hi else 0) + a[2][j][i] * (iaep - x[j]) / D
+        return p
+
+    out = []
+    while True:
+        done = set()
+        while True:
+            peps = [pep(i) for i in range(L)]
+            due = [i for i in range(L) if (x[i] >= iaep if prot[i] else x[i] <= peps[i])]
+            if not due:
+                break
+            for i in due:
+                if i in done or (not prot[i] and peps[i] > iaep):
+                    raise RuntimeError("chatter")
+                out.append((t, i, 0 if prot[i] else 1))
+                done.add(i)
+            for i in due:
+                prot[i] = not prot[i]
+        cands = []
+        for i in range(L):
+            if prot[i]:
+                cands.append((iaep - x[i]) / vp)
+                continue
+            close = ur + sum(a[2][j][i] * ur / D for j in range(L) if not prot[j])
+            if close > 0:
+                cands.append((x[i] - pep(i)) / close)
+            if any(a[1][i]):
+                cands += [(x[i] - e) / ur for e in (hi, lo) if x[i] > e]
+        tau = min(cands)
+        if t + tau >= t_end:
+            return out
+        x = [xi + (vp if p else -ur) * tau for xi, p in zip(x, prot, strict=True)]
+        t += tau
+
+
+@pytest.mark.parametrize("name", ["two_way", "chain"])
+def test_rational_reference_event_sequences(name):
+    """Catches any departure of the float engine from the spec's event order (round order,
+    window pieces, M3 ramp slopes, snapping): identical (leg, kind) sequences and times to
+    1e-9 against exact rational arithmetic, on tie-free seeded initial states."""
+    legs, coup = (["A", "B"], TWO_WAY) if name == "two_way" else (
+        ["front", "middle", "hind"], CHAIN)  # fmt: skip
+    cfg = net_cfg(legs, coup, legs[-1], [0.55, 0.8], 3)
+    (x, prot, vbar, alpha), _, s = en.network_grid(cfg)
+    for n in range(len(vbar)):
+        tr = en.trace(x[n], prot[n], vbar[n], alpha[n], s)
+        ref = rational_events(
+            [F(v) for v in x[n]], list(prot[n]), F(vbar[n]), alpha[n][:3].tolist(), F(40)
+        )
+        assert [(e[1], e[2]) for e in ref] == list(zip(tr.leg, tr.kind, strict=True))
+        assert np.allclose([float(e[0]) for e in ref], tr.time, atol=1e-9, rtol=0)
+        assert len(ref) > 20
+
+
+# ---- pairs: the exact pair engine -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("mech, alpha", [(1, -0.6), (2, 0.25), (3, 0.5), (3, 1.5), (3, 2.5)])
+def test_pair_equals_exact_pair_engine(mech, alpha):
+    """Catches a network engine that is not ``docs/exact-spec.md`` on a one-way pair: per-cycle
+    onset counts and first-onset times against ``exact.one_cycle`` iterated (to 1e-12), and
+    cycles / undefined / onsets / chatter / phases of whole runs against ``exact.run_chunks``.
+    alpha3 = 2.5 > D is the Zeno case (the budget). Seeded starts avoid the ties (x0 = IPEP:
+    L2 is L1) at which the two specs' same-instant rules differ by design."""
+    cfg = config.from_dict({
+        "network": {"mechanism": mech},
+        "sweep": {"vbar": [0.33, 0.61, 0.87], "alpha": [alpha], "ic": {"num": 5}},
+        "integrate": {"method": "exact", "transient": 30.0, "window": 60.0},
+    })  # fmt: skip
+    args, _, n_cycles = exact.pair_grid(cfg)
+    # Seeded starts instead of the equally spaced grid, whose x0 = IPEP and x0 = IPEP + alpha3
+    # are ties (L2 meets its threshold at the instant of L1's onset).
+    args = (np.random.default_rng(7).uniform(-0.99, 0.99, len(args[0])), *args[1:])
+    keep = np.ones(len(args[0]), bool)
+    pair = exact.run_chunks(args, n_cycles, chunk_size=10**6)
+    one_cycle = jax.jit(exact.one_cycle)
+    x2, p2, prm = args[0], args[1], args[2]
+    runs = len(x2)
+    x = np.stack([np.full(runs, cfg.ipep), x2], 1)
+    prot = np.stack([np.ones(runs, bool), p2], 1)
+    a = np.zeros((runs, 5, 2, 2))
+    a[:, :3, 0, 1] = np.asarray(prm.a)
+    vbar = np.asarray(prm.ur) / cfg.vp
+    s = en.Static(ref=0, transient=30.0, window=60.0, max_events=cfg.max_events)
+    out = en.run_batch(x, prot, vbar, a, static=s)
+    for f in ("cycles", "undefined"):
+        np.testing.assert_array_equal(np.asarray(pair[f])[keep], getattr(out, f)[keep], f)
+    # In a Zeno cycle the onset count before the chatter is not pinned by either spec (the
+    # pair engine stops at its budget, this one when two bounces fall within tie_tol).
+    calm = np.asarray(pair["chatter"]) == 0
+    np.testing.assert_array_equal(np.asarray(pair["onsets"])[calm], out.onsets[calm])
+    np.testing.assert_array_equal(np.asarray(pair["chatter"])[keep], out.chatter[keep])
+    np.testing.assert_allclose(pair["phase"][keep], out.phase[keep], atol=1e-12, rtol=0)
+    for n in np.flatnonzero(keep)[::4]:  # onset times cycle by cycle
+        p1 = exact.params(vbar[n], np.asarray(prm.a)[n])
+        t1 = float(exact.period(vbar[n], 1.0, 1.0, -1.0))
+        tr = en.trace(x[n], prot[n], vbar[n], a[n], en.Static(ref=0, transient=0.0, window=60.0))
+        on = (tr.leg == 1) & (tr.kind >= 1)
+        xs, ps = x2[n], p2[n]
+        for k in range(int(60.0 / t1) - 1):
+            cyc = one_cycle(xs, ps, p1)
+            xs, ps = cyc.x, cyc.prot
+            mine = tr.time[on & (tr.time >= k * t1 - 1e-9) & (tr.time < (k + 1) * t1 - 1e-9)]
+            if int(cyc.chatter) == 0:
+                assert len(mine) == int(cyc.onsets)
+                if len(mine):
+                    assert abs(mine[0] - (k * t1 + float(cyc.first))) < 1e-12
+
+
+# ---- invariants -----------------------------------------------------------------------------
+
+
+def test_uncoupled_period_is_closed_form():
+    """Catches a wrong advance or switch rule: with alpha = 0 every leg of a 6-leg network
+    switches at exactly D/v_p + D/(vbar v_p) intervals (closed form), from random starts."""
+    cfg = config.from_dict({
+        "network": {"preset": "hexapod"}, "sweep": {"vbar": [0.37, 0.9], "alpha": [0.0],
+                                                    "ic": {"num": 2}},
+        "integrate": {"method": "exact", "transient": 0.0, "window": 60.0},
+    })  # fmt: skip
+    (x, prot, vbar, alpha), _, s = en.network_grid(cfg)
+    assert not alpha.any()
+    for n in range(len(vbar)):
+        tr = en.trace(x[n], prot[n], vbar[n], alpha[n], s)
+        period = 2.0 / 1.0 + 2.0 / (vbar[n] * 1.0)
+        for leg in range(6):
+            on = tr.time[(tr.leg == leg) & (tr.kind == 1)]
+            assert len(on) >= 3
+            np.testing.assert_allclose(np.diff(on), period, atol=1e-12, rtol=0)
+
+
+# ---- Euler converges at first order ---------------------------------------------------------
+
+
+def test_euler_converges_at_first_order_on_the_hexapod():
+    """Catches an exact engine that is not the dt -> 0 limit of ``model.step`` (a wrong round
+    order, a wrong mechanism piece): the median (over runs) of the largest onset-time error
+    of the Euler hexapod (Fig. 2 couplings, reduced: vbar 0.61, 6 seeded starts, 25 s) against
+    the exact engine falls as dt^p with 0.8 <= p <= 1.2 over dt = 0.01 ... 0.00125. Runs whose
+    onset counts differ or that chatter in the exact run are excluded (counted)."""
+    horizon, dts = 25.0, (0.01, 0.005, 0.0025, 0.00125)
+    base = {"network": {"preset": "hexapod"}, "sweep": {"vbar": [0.61], "ic": {"num": 6}}}
+    cfg = config.from_dict({**base, "integrate": {"method": "exact", "transient": 0.0,
+                                                  "window": horizon}})  # fmt: skip
+    (x, prot, vbar, alpha), _, s = en.network_grid(cfg)
+    traces = [en.trace(x[n], prot[n], vbar[n], alpha[n], s) for n in range(len(vbar))]
+    medians, excluded = [], 0
+    for dt in dts:
+        ecfg = config.from_dict({**base, "integrate": {"dt": dt, "transient": 0.0,
+                                                       "window": horizon}})  # fmt: skip
+        state, params, _ = simulate.network_grid(ecfg)
+        steps = simulate.onset_steps(state, params, ecfg.n_window, 40)
+        errs = []
+        for n, tr in enumerate(traces):
+            if (tr.kind >= 2).any():
+                excluded += 1
+                continue
+            worst, ok = 0.0, True
+            for leg in range(6):
+                t_ex = tr.time[(tr.leg == leg) & (tr.kind == 1)]
+                t_eu = steps[n, leg][steps[n, leg] >= 0] * dt
+                t_ex, t_eu = t_ex[t_ex < horizon - 1], t_eu[t_eu < horizon - 1]
+                if len(t_ex) != len(t_eu):
+                    ok = False
+                    break
+                worst = max(worst, float(np.max(np.abs(t_ex - t_eu), initial=0.0)))
+            if ok:
+                errs.append(worst)
+            else:
+                excluded += 1
+        assert len(errs) >= 3, f"dt={dt}: only {len(errs)} comparable runs"
+        medians.append(np.median(errs))
+    slope = np.polyfit(np.log(dts), np.log(medians), 1)[0]
+    assert 0.8 <= slope <= 1.2, (slope, medians, excluded)

@@ -372,6 +372,5 @@ def run_sweep_results(cfg, progress: Callable | None = None, **kw):
     (chunks, store and executor as the other engines: ``simulate.map_chunks``)."""
     args, shape, static = network_grid(cfg)
     fn = simulate.Kernel("legjax.engine.exact_network", "compiled_batch", (static,))
-    return simulate.map_chunks(
-        fn, args, chunk_size=cfg.chunk_size, progress=progress, **kw
-    ), shape
+    results = simulate.map_chunks(fn, args, chunk_size=cfg.chunk_size, progress=progress, **kw)
+    return results, shape

@@ -61,13 +61,15 @@ class Trace(NamedTuple):
     """Every switch of one run, in processing order (for tests and diagnostics).
 
     time: (E,) float, leg: (E,) int, kind: (E,) int (1 onset, 0 switch to retraction,
-    2 chatter pin, 3 budget pin), instant: (E,) int, index of the instant.
+    2 chatter pin, 3 budget pin), instant: (E,) int, index of the instant; x: (E,) float,
+    the leg's position after the switch (the pin position for pins).
     """
 
     time: np.ndarray
     leg: np.ndarray
     kind: np.ndarray
     instant: np.ndarray
+    x: np.ndarray
 
 
 class ExactNetResult(NamedTuple):
@@ -128,9 +130,10 @@ class _Run:
         self.t = 0.0
         self.budget = np.zeros(L, np.int64)
         self.forced = np.zeros(L, bool)
-        self.log: list[tuple[float, int, int, int]] = []  # (time, leg, kind, instant)
+        self.log: list[tuple] = []  # (time, leg, kind, instant, x after the switch)
         self.ref_onsets: list[tuple[int, float]] = []  # (instant, time)
         self.zeno = 0
+        self.instants = 0
 
     def _win_of(self, x):
         return np.where(x > self.hi, _ABOVE, np.where(x > self.lo, _INSIDE, _BELOW))
@@ -188,12 +191,12 @@ class _Run:
                 self.zeno = 1
                 return False
             normal = due & ~chat & ~over
-            for i in np.flatnonzero(due):
-                kind = 2 if chat[i] else 3 if over[i] else int(to_pro[i])
-                self.log.append((self.t, int(i), kind, k))
-            self.prot = (self.prot & ~(normal & to_ret)) | (normal & to_pro)
             pin = chat | over
             self.x = np.where(pin, aep, self.x)
+            for i in np.flatnonzero(due):
+                kind = 2 if chat[i] else 3 if over[i] else int(to_pro[i])
+                self.log.append((self.t, int(i), kind, k, float(self.x[i])))
+            self.prot = (self.prot & ~(normal & to_ret)) | (normal & to_pro)
             self.prot = self.prot & ~pin
             self.pin[chat] = _CHAT
             self.pin[over] = _BUDGET
@@ -250,9 +253,11 @@ class _Run:
         cap = s.max_events * self.L * (int(t_end / period) + 2)
         k = 0
         while True:
-            if not self.instant(k):
-                return
+            ok = self.instant(k)
             k += 1
+            self.instants = k
+            if not ok:
+                return
             if k > cap:
                 self.zeno = 1
                 return
@@ -260,8 +265,9 @@ class _Run:
                 return
 
     def trace(self) -> Trace:
-        a = np.array(self.log, dtype=np.float64).reshape(-1, 4)
-        return Trace(a[:, 0], a[:, 1].astype(int), a[:, 2].astype(int), a[:, 3].astype(int))
+        a = np.array(self.log, dtype=np.float64).reshape(-1, 5)
+        i = a[:, 1:4].astype(int)
+        return Trace(a[:, 0], i[:, 0], i[:, 1], i[:, 2], a[:, 4])
 
 
 def _reduce(r: _Run) -> dict[str, np.ndarray]:
@@ -298,7 +304,7 @@ def _reduce(r: _Run) -> dict[str, np.ndarray]:
     phase, resultant = _circular(s_cos, s_sin, cycles)
     return dict(
         phase=phase, resultant=resultant, cycles=cycles, undefined=undefined, onsets=onsets,
-        chatter=np.int32(chatter + r.zeno), zeno=np.int32(r.zeno), events=np.int32(len(tr.time)),
+        chatter=np.int32(chatter + r.zeno), zeno=np.int32(r.zeno), events=np.int32(r.instants),
         x=r.x.copy(), prot=r.prot.copy(),
     )  # fmt: skip
 

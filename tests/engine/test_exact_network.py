@@ -41,7 +41,7 @@ def net_cfg(legs, couplings, ref, vbar, num, **integ):
 
 
 def rational_events(x0, prot0, vbar, alpha, t_end, *, vp=F(1), iaep=F(1), ipep=F(-1), c=F(1, 10)):
-    """Every switch ``(t, leg, kind)`` (kind 1 onset, 0 to retraction) up to ``t_end`` in exact
+    """Every switch ``(t, leg, kind, x)`` (kind 1 onset, 0 to retraction) up to ``t_end`` in exact
     arithmetic, straight from the spec's prose: simultaneous rounds on thresholds from the
     round's start state; M2 on while retracting with ``lo < x <= hi``; the next event is the
     first threshold meeting or window crossing. Raises on chatter (tests avoid it)."""
@@ -70,7 +70,7 @@ def rational_events(x0, prot0, vbar, alpha, t_end, *, vp=F(1), iaep=F(1), ipep=F
             for i in due:
                 if i in done or (not prot[i] and peps[i] > iaep):
                     raise RuntimeError("chatter")
-                out.append((t, i, 0 if prot[i] else 1))
+                out.append((t, i, 0 if prot[i] else 1, x[i]))
                 done.add(i)
             for i in due:
                 prot[i] = not prot[i]
@@ -106,6 +106,7 @@ def test_rational_reference_event_sequences(name):
             [F(v) for v in x[n]], list(prot[n]), F(vbar[n]), alpha[n][:3].tolist(), F(40)
         )
         assert [(e[1], e[2]) for e in ref] == list(zip(tr.leg, tr.kind, strict=True))
+        np.testing.assert_allclose([float(e[3]) for e in ref], tr.x, atol=1e-9, rtol=0)
         assert np.allclose([float(e[0]) for e in ref], tr.time, atol=1e-9, rtol=0)
         assert len(ref) > 20
 
@@ -230,3 +231,47 @@ def test_euler_converges_at_first_order_on_the_hexapod():
         medians.append(np.median(errs))
     slope = np.polyfit(np.log(dts), np.log(medians), 1)[0]
     assert 0.8 <= slope <= 1.2, (slope, medians, excluded)
+
+
+# ---- variants: M2 by duration, M4 targeting ------------------------------------------------
+
+
+def two_legs(coupling, vbar=0.55, num=4):
+    cfg = net_cfg(["A", "B"], [coupling], "A", [vbar], num)
+    return en.network_grid(cfg)
+
+
+def test_m2_duration_equals_position_window_when_durations_match():
+    """Catches an M2T timer off by a piece (start, expiry, initial timer): with a constant AEP
+    the duration form with ``duration = c IAEP / u_r`` is the position window
+    (``legjax.network``), so the event sequences are the same to rounding."""
+    vbar = 0.55
+    base = {"mechanism": 2, "from": "A", "to": "B", "alpha": 0.25}
+    (x, prot, vb, a_pos), _, s_pos = two_legs(base, vbar)
+    dur = {**base, "variant": "duration", "duration": 0.1 / vbar}
+    (_, _, _, a_dur), _, s_dur = two_legs(dur, vbar)
+    assert a_dur[:, 1].max() == 0 and a_dur[:, 4].max() == 0.25
+    for n in range(len(vb)):
+        t_pos = en.trace(x[n], prot[n], vb[n], a_pos[n], s_pos)
+        t_dur = en.trace(x[n], prot[n], vb[n], a_dur[n], s_dur)
+        np.testing.assert_array_equal(np.c_[t_pos.leg, t_pos.kind], np.c_[t_dur.leg, t_dur.kind])
+        np.testing.assert_allclose(t_pos.time, t_dur.time, atol=1e-9, rtol=0)
+
+
+def test_m4_full_targeting_ends_the_swing_at_the_standing_sender():
+    """Catches a wrong AEP slope or M4 sign: with alpha4 = D the receiver's AEP is the
+    standing sender's position (``legjax.network``), so every swing of B that ends while A
+    stands ends exactly at A's position, A's being extrapolated from A's own last switch."""
+    (x, prot, vb, a), _, s = two_legs({"mechanism": 4, "from": "A", "to": "B", "alpha": 2.0})
+    checked = 0
+    for n in range(len(vb)):
+        tr = en.trace(x[n], prot[n], vb[n], a[n], s)
+        a_sw = np.flatnonzero(tr.leg == 0)
+        for e in np.flatnonzero((tr.leg == 1) & (tr.kind == 0)):
+            before = a_sw[a_sw < e]
+            if len(before) and tr.kind[before[-1]] == 0:  # A stands since its last switch
+                j = before[-1]
+                x_a = tr.x[j] - vb[n] * (tr.time[e] - tr.time[j])
+                assert abs(tr.x[e] - x_a) < 1e-12
+                checked += 1
+    assert checked >= 10

@@ -112,6 +112,9 @@ class _Run:
         self.a4 = a[_M4] if a.shape[0] > _M4 else zero
         self.a2t = a[_M2T] if a.shape[0] > _M2T else zero
         self.has4 = bool(np.any(self.a4 != 0))
+        self.apep = np.concatenate([self.a1, self.a2, self.a3])  # (3 L, L): M1-M3 stacked
+        self._m = np.zeros(3 * L)
+        self._iaep, self._zero = np.full(L, s.iaep), np.zeros(L)
         self.dur = np.full((L, L), np.inf)
         for j, i, d in s.durations:
             self.dur[j, i] = d
@@ -142,20 +145,23 @@ class _Run:
         return np.where(self.pin != _FREE, 0.0, np.where(self.prot, self.s.vp, -self.ur))
 
     def thresholds(self):
-        """``(pep, aep, dpep, daep)`` (L,) each: thresholds and their rates of change."""
-        s, x, ret = self.s, self.x, ~self.prot
-        m1 = self.prot.astype(np.float64)
-        m2 = (ret & (self.win == _INSIDE)).astype(np.float64)
-        m3 = np.where(ret, (s.iaep - x) / self.D, 0.0)
-        pep = s.ipep + m1 @ self.a1 + m2 @ self.a2 + m3 @ self.a3
+        """``(pep, aep)`` (L,) each from the current state (eq. 5, the channels)."""
+        s, L, ret = self.s, self.L, ~self.prot
+        m = self._m
+        m[:L] = self.prot
+        m[L : 2 * L] = ret & (self.win == _INSIDE)
+        m[2 * L :] = ret * ((s.iaep - self.x) / self.D)
+        pep = s.ipep + m @ self.apep
         if self.has_t:
             pep = pep + (self.tact * self.a2t).sum(axis=0)
-        r3 = np.where(ret, -self.vel() / self.D, 0.0)  # d m3 / dt; d m4 / dt = -r3
-        dpep = r3 @ self.a3
         if self.has4:
-            m4 = np.where(ret, (x - s.iaep) / self.D, 0.0)
-            return pep, s.iaep + m4 @ self.a4, dpep, -(r3 @ self.a4)
-        return pep, np.full(self.L, s.iaep), dpep, np.zeros(self.L)
+            return pep, s.iaep + (ret * ((self.x - s.iaep) / self.D)) @ self.a4
+        return pep, self._iaep
+
+    def rates(self):
+        """``(dpep, daep)`` (L,): the thresholds' rates of change between events."""
+        r3 = (~self.prot) * (-self.vel() / self.D)  # d m3 / dt; d m4 / dt = -r3
+        return r3 @ self.a3, (-(r3 @ self.a4) if self.has4 else self._zero)
 
     def _to_retraction(self, mask):
         """Bookkeeping of a switch to retraction (or a pin): timer, window flag."""
@@ -170,7 +176,7 @@ class _Run:
         acted = np.zeros(L, np.int64)
         pinned_now = np.zeros(L, bool)
         for rnd in range(2 * L + 2):
-            pep, aep, _, _ = self.thresholds()
+            pep, aep = self.thresholds()
             free = self.pin == _FREE
             to_ret = self.prot & free & (self.x >= aep)
             to_pro = ~self.prot & free & (self.x <= pep)
@@ -213,7 +219,8 @@ class _Run:
         """Move to the next event instant (positions, snaps, window / timer flags); False
         when the run reaches ``t_end`` first."""
         s, tol = self.s, self.s.tie_tol
-        pep, aep, dpep, daep = self.thresholds()
+        pep, aep = self.thresholds()
+        dpep, daep = self.rates()
         free = self.pin == _FREE
         inf = np.inf
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -236,7 +243,7 @@ class _Run:
         self.t += tmin
         # Snap the switching legs onto their thresholds on the advanced state (the left limit:
         # flags unchanged), so round 1 sees the meeting exactly.
-        pep, aep, _, _ = self.thresholds()
+        pep, aep = self.thresholds()
         self.x = np.where(sw, np.where(self.prot, aep, pep), self.x)
         self.x = np.where(ww, edge, self.x)
         self.win = np.where(ww, np.where(self.win == _ABOVE, _INSIDE, _BELOW), self.win)

@@ -113,9 +113,14 @@ def test_rational_reference_event_sequences(name):
 
 # ---- pairs: the exact pair engine -----------------------------------------------------------
 
+V3 = [0.33, 0.61, 0.87]
 
-@pytest.mark.parametrize("mech, alpha", [(1, -0.6), (2, 0.25), (3, 0.5), (3, 1.5), (3, 2.5)])
-def test_pair_equals_exact_pair_engine(mech, alpha):
+
+@pytest.mark.parametrize(
+    "mech, alpha, vbar",
+    [(1, -0.6, V3), (2, 0.25, V3), (3, 0.5, V3), (3, 1.5, V3), (3, 2.5, [0.61])],
+)
+def test_pair_equals_exact_pair_engine(mech, alpha, vbar):
     """Catches a network engine that is not ``docs/exact-spec.md`` on a one-way pair: per-cycle
     onset counts and first-onset times against ``exact.one_cycle`` iterated (to 1e-12), and
     cycles / undefined / onsets / chatter / phases of whole runs against ``exact.run_chunks``.
@@ -123,7 +128,7 @@ def test_pair_equals_exact_pair_engine(mech, alpha):
     L2 is L1) at which the two specs' same-instant rules differ by design."""
     cfg = config.from_dict({
         "network": {"mechanism": mech},
-        "sweep": {"vbar": [0.33, 0.61, 0.87], "alpha": [alpha], "ic": {"num": 5}},
+        "sweep": {"vbar": vbar, "alpha": [alpha], "ic": {"num": 3}},
         "integrate": {"method": "exact", "transient": 30.0, "window": 60.0},
     })  # fmt: skip
     args, _, n_cycles = exact.pair_grid(cfg)

@@ -280,3 +280,56 @@ def test_m4_full_targeting_ends_the_swing_at_the_standing_sender():
                 assert abs(tr.x[e] - x_a) < 1e-12
                 checked += 1
     assert checked >= 10
+
+
+# ---- same instant, no crossing, the sweep path ---------------------------------------------
+
+
+def test_symmetric_in_phase_state_switches_together():
+    """Catches one-leg-at-a-time switching at an instant: two identical legs coupled
+    symmetrically both ways (M1, M2, M3) and started in the same state stay identical, every
+    switch of one leg at the same instant (and round) as the other's."""
+    pairs = (("A", "B"), ("B", "A"))
+    sym = [
+        {"mechanism": m, "from": f, "to": t, "alpha": a}
+        for m, a in ((1, -0.6), (2, 0.25), (3, 0.5))
+        for f, t in pairs
+    ]
+    (x, prot, vb, a), _, s = en.network_grid(net_cfg(["A", "B"], sym, "A", [0.7], 2))
+    for n in range(len(vb)):
+        x0, p0 = np.full(2, x[n][0]), np.full(2, prot[n][0])
+        tr = en.trace(x0, p0, vb[n], a[n], s)
+        assert len(tr.time) > 20
+        np.testing.assert_array_equal(tr.leg, np.tile([0, 1], len(tr.time) // 2))
+        np.testing.assert_array_equal(tr.instant[0::2], tr.instant[1::2])
+        np.testing.assert_array_equal(tr.time[0::2], tr.time[1::2])
+
+
+def test_no_crossing_when_the_pep_falls_faster_than_the_leg():
+    """Catches a negative or infinite root taken as an event: with alpha3 = -2.5 (< -D) B's
+    PEP falls faster than B retracts while A stands (closing speed u_r (1 + alpha3 / D) < 0),
+    so every onset of B happens while A protracts (M3 off), and the run ends finite."""
+    m3 = {"mechanism": 3, "from": "A", "to": "B", "alpha": -2.5}
+    (x, prot, vb, a), _, s = two_legs(m3, 0.5, 4)
+    for n in range(len(vb)):
+        tr = en.trace(x[n], prot[n], vb[n], a[n], s)
+        a_sw = np.flatnonzero(tr.leg == 0)
+        for e in np.flatnonzero((tr.leg == 1) & (tr.kind == 1)):
+            before = a_sw[tr.instant[a_sw] <= tr.instant[e]]
+            assert len(before) == 0 or tr.kind[before[-1]] == 1  # A protracting (or initial)
+        out = en.run_one(x[n], prot[n], vb[n], a[n], s)
+        assert np.isfinite(out["x"]).all() and out["zeno"] == 0
+
+
+def test_exact_network_sweep_makes_the_network_cube(tmp_path):
+    """Catches a broken dispatch / result layout: ``method = "exact"`` on a network config goes
+    through ``sweep.run_sweep`` to the Euler network cube's schema (dims, per-leg variables),
+    with dt NaN and the per-run phases those of ``run_one`` on the same inputs."""
+    from legjax import sweep
+
+    cfg = net_cfg(["A", "B"], TWO_WAY, "A", [0.5, 0.8], 2, transient=20.0)
+    cube = sweep.run_sweep(cfg)
+    assert cube.phase.dims == ("alpha", "vbar", "ic", "leg") and np.isnan(cube.attrs["dt"])
+    (x, prot, vb, a), _, s = en.network_grid(cfg)
+    want = [en.run_one(x[n], prot[n], vb[n], a[n], s)["phase"][0] for n in range(len(vb))]
+    np.testing.assert_array_equal(cube.phase.values.ravel(), want)

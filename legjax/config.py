@@ -63,6 +63,11 @@ EXECUTORS = ("local", "dask")
 # 49-84 s for the dense M1 sweep in 466,033-run chunks against 19-27 s in 1,024-16,384,
 # docs/performance.md), and progress and resume work per chunk.
 AUTO_CHUNK_MAX = 16384
+# Euler resolution: every phase a run passes through (protraction D/v_p, retraction
+# D/(vbar v_p), the M2 window c IAEP/|v_r|) must last at least this many steps of dt
+# (docs/config.md). 5 refuses dt = 0.5 with the paper's D = 2, v_p = 1, and keeps the paper's
+# dt = 0.01 for every shipped config (the tightest, M2 at vbar = 1, has 10 steps per window).
+STEPS_PER_PHASE = 5
 _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "kib": 2**10, "mib": 2**20,
           "gib": 2**30}  # fmt: skip
 _GRID_KEYS = {"start", "stop", "num"}
@@ -288,6 +293,8 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
             f"vbar v_p dt = {vbar.max() * vp * dt:.4g} per step, not less than the window "
             f"c IAEP = {c * abs(iaep):.4g}, so M2 could be skipped"
         )
+    if not exact:
+        check_resolution(dt, D, vp, float(vbar.max()), c * abs(iaep) if uses_m2_window else None)
     for j, i, d in network.durations() if network else ():
         if d < dt:
             raise ConfigError(
@@ -339,6 +346,28 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
         cluster_tol=cluster_tol, cluster_min_size=cluster_min, max_memory=max_memory,
         executor=executor, address=address, workers=workers,
     )  # fmt: skip
+
+
+def check_resolution(dt: float, D: float, vp: float, vbar_max: float, window: float | None):
+    """Refuse an Euler ``dt`` too coarse to resolve the model (``ConfigError`` naming
+    ``integrate.dt`` and the phase it misses).
+
+    The rule: ``dt <= min(D/v_p, D/(vbar v_p), c IAEP/|v_r|) / STEPS_PER_PHASE``, the
+    shortest protraction, retraction (at the largest vbar) and, where M2 is coupled through
+    its window (``window`` = c IAEP, None otherwise), the time a retracting sender spends in
+    it, ``|v_r| = vbar v_p``. D, c IAEP: position units; vp: position per time unit.
+    """
+    phases = {"protraction D/v_p": D / vp, "retraction D/(vbar v_p)": D / (vbar_max * vp)}
+    if window is not None:
+        phases["M2 window c IAEP/|v_r|"] = window / (vbar_max * vp)
+    name, shortest = min(phases.items(), key=lambda kv: kv[1])
+    k = STEPS_PER_PHASE
+    if dt > shortest / k:
+        raise ConfigError(
+            f"integrate.dt = {dt} is too coarse to resolve the model: the shortest phase, "
+            f"{name} = {shortest:.4g} at vbar = {vbar_max:g}, needs at least {k} steps, "
+            f"so dt <= {shortest / k:.4g}"
+        )
 
 
 def _pair(full: dict) -> tuple[int, np.ndarray, np.ndarray, list[str]]:

@@ -9,8 +9,10 @@ from collections.abc import Callable
 from legjax.config import Config
 from legjax.cube import io
 from legjax.engine import exact, simulate
+from legjax.engine.backend import float64
 
 
+@float64
 def run_sweep(
     cfg: Config, progress: Callable[[int, int], None] | None = None, *, store=None, executor=None
 ):

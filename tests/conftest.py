@@ -3,10 +3,14 @@
 import numpy as np
 import pytest
 
-import legjax  # noqa: F401  (enables x64 and the host devices before jax is used)
+import legjax
 from legjax import config
 from legjax.cube import reduce
 from legjax.engine import simulate
+
+# One XLA host device per core, as the legjax command has (before jax first computes), so
+# the suite exercises the sharded path. float64 is not switched on here: legjax scopes it.
+legjax.use_cpu_devices()
 
 BIN = 0.0075  # the paper's bin width
 
@@ -34,3 +38,14 @@ def small_cfg(**sections):
 def pair_runs():
     """(state, params, shape) of a small M1 grid."""
     return simulate.pair_grid(small_cfg())
+
+
+@pytest.fixture
+def x64():
+    """float64 JAX for a test that calls the engine's jax building blocks (``run_one``,
+    ``one_cycle``, ``model.step``) directly: legjax's entry points scope x64 themselves
+    (``legjax.engine.backend``), its building blocks follow the caller's setting."""
+    import jax
+
+    with jax.enable_x64(True):
+        yield

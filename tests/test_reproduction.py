@@ -51,6 +51,7 @@ def _sender_path(vbar, dt, t_end):
     return np.arange(n) * dt, x, prot
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_eqs_6_7_12_13_sender_path_and_pep_schedules():
     """Eq. 6 holds with IAEP (not the printed IPEP) as the start of the retraction branch; eq. 7
     holds; eq. 12's M2 window lasts IAEP c/|v_r| (printed IAEP (1-c)/|v_r|); eq. 13's M3 is on

@@ -14,10 +14,12 @@ Schema (``docs/cube.md``), shared with later network cubes, which add a ``leg`` 
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
 import platform
-import tempfile
+import secrets
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -216,19 +218,41 @@ def make_cube(cfg, results: dict[str, np.ndarray], shape: tuple[int, ...], extra
     return ds
 
 
-def write_cube(ds: xr.Dataset, path: str | os.PathLike) -> Path:
-    """Write ``ds`` to ``path`` atomically: a temporary file in the same directory, renamed
-    over ``path`` only once complete, so an interrupted write never leaves a partial cube."""
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A fresh temporary path beside ``path`` to write to; renamed over ``path`` when the
+    block completes, deleted when it raises (any exception, KeyboardInterrupt included), so
+    a reader or a kill never sees a partial file. The one place legjax creates result files
+    (cubes, charts, chunk files, manifests).
+
+    The file is created with ``open(..., 0o666)`` and so honours the umask (0644 under umask
+    022, like any file the user writes), not ``mkstemp``'s 0600: results stay readable by
+    whoever may read the folder. ``O_EXCL`` on a random name keeps concurrent writers apart.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:  # pragma: no cover  (a 32-bit name collision)
+            continue
     try:
-        ds.to_netcdf(tmp, engine=ENGINE, invalid_netcdf=False)
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def write_cube(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Write ``ds`` to ``path`` atomically (``atomic_path``: a temporary file in the same
+    directory, renamed over ``path`` only once complete, so an interrupted write never leaves a
+    partial cube; the file honours the umask)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine=ENGINE, invalid_netcdf=False)
     return path
 
 

@@ -16,12 +16,12 @@ import datetime
 import json
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from legjax.config import Config, ConfigError
+from legjax.cube.io import atomic_path
 
 FORMAT = 1
 
@@ -36,14 +36,10 @@ def parts_dir(out: str | os.PathLike) -> Path:
 
 
 def _atomic(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    """``write(tmp)`` to a temporary file renamed over ``path`` (``io.atomic_path``: whole
+    files only, mode from the umask)."""
+    with atomic_path(path) as tmp:
         write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class SweepStore:

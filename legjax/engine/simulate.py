@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from legjax.engine.backend import float64
 from legjax.engine.model import (
     LegState,
     StepParams,
@@ -414,6 +415,7 @@ def _kernel_fn(k: Kernel):
     return getattr(importlib.import_module(k.module), k.factory)(*k.args)
 
 
+@float64  # every chunk, local or on a Dask worker thread, enters the x64 scope here
 def run_chunk(fn, args: tuple, lo: int, hi: int, size: int) -> dict[str, np.ndarray]:
     """``fn`` on rows ``lo:hi`` of ``args`` padded to ``size`` rows; the result NamedTuple's
     fields as numpy arrays of ``hi - lo`` rows."""
@@ -493,6 +495,7 @@ def run_chunks(
     return map_chunks(fn, (state, params), chunk_size=chunk_size, progress=progress, **kw)
 
 
+@float64
 def onset_steps(state: LegState, params: StepParams, n_steps: int, max_onsets: int) -> np.ndarray:
     """Diagnostic: step indices of the first ``max_onsets`` protraction onsets of every leg.
 

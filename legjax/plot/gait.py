@@ -26,6 +26,7 @@ import numpy as np
 
 from legjax import config as _config
 from legjax.engine import simulate
+from legjax.engine.backend import float64
 from legjax.engine.model import LegState, StepParams, step
 
 PAIR_LEGS = ("L1", "L2")
@@ -138,6 +139,7 @@ def _runs(flag_row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
 
 
+@float64
 def gait_data(
     cfg: _config.Config,
     vbar: float,

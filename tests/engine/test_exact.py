@@ -105,6 +105,7 @@ def test_window_rule_at_exact_boundaries():
     assert lo[0] == 1 and (hi[0] + 1) * (0.1 * 3) < 1.2 <= (hi[0] + 2) * (0.1 * 3)
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_chunked_equals_unchunked_and_batch_equals_one_run():
     cfg = exact_cfg(network={"mechanism": 3}, sweep={"alpha": [0.5], "ic": {"num": 7}})
     whole, _ = run_exact(cfg)
@@ -170,6 +171,7 @@ def test_euler_converges_to_exact_linearly_in_dt(mechanism, alpha):
 # chatter
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_m2_above_the_aep_chatters_and_is_pinned():
     """M2 with alpha2 = 2.5 lifts the PEP to 1.5 > IAEP while L1 is in the window: a retracting
     L2 switches at the window's rising edge (s = Tp) with chatter, is pinned at (IAEP,
@@ -301,6 +303,7 @@ def test_cli_exact_cube_has_the_euler_schema(tmp_path, capsys):
 # the symbolic return maps as an independent oracle
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 @pytest.mark.parametrize(
     "mechanism, alpha",
     [(1, -0.6), (1, -1.5), (2, 0.25), (2, 1.5), (3, 0.5), (3, 1.9), (2, 2.5), (3, 2.5)],

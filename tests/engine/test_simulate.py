@@ -147,6 +147,7 @@ def test_zero_coupling_leaves_legs_uncoupled(mechanism):
     )
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_vmap_equals_loop_and_chunked_equals_unchunked(pair_runs):
     state, params, _ = pair_runs
     kw = dict(n_transient=500, n_window=1500)

@@ -91,6 +91,7 @@ def _exact_orbit(x, prot, p, n):
     return jax.lax.scan(body, (x, prot), None, length=n)[1]
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 @pytest.mark.parametrize(
     "vbar, a3, x0, start",
     [(0.2, 0.5, -0.7, "retraction"), (0.1, 0.5, 0.3, "protraction"),

@@ -1,12 +1,25 @@
 """``legjax`` command line: sweep, theory, plot, info, compare, figure.
 
-Bad input (missing file, malformed TOML, an unknown key, a bad value) prints one line on
-stderr and exits with status 2, never a traceback.
+Conventions (README, "Units and conventions"):
+
+- Bad input (missing file, malformed TOML, an unknown key, a bad value) prints one line on
+  stderr and exits with status 2, never a traceback. ``legjax`` with no arguments prints the
+  help on stderr and exits with status 2 (no verb is a usage error); ``legjax --version``.
+- Results (the "wrote ..." summary, ``info``, ``compare``'s table) go to stdout; status and
+  warnings go to stderr through the ``legjax`` logger: ``-q`` keeps only warnings and errors,
+  ``-v`` adds debug detail, on every verb. The progress bar is drawn only when stderr is a
+  terminal (and not with ``-q``).
+- Output cut short by a closed pipe (``legjax info CUBE | head -1``) ends quietly, status 141
+  (128 + SIGPIPE, as a shell reports a command killed by it).
+- This process gets one XLA CPU device per core (``engine.backend.use_cpu_devices``;
+  ``LEGJAX_CPU_DEVICES`` overrides); importing legjax alone never changes that.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import re
 import sys
 import time
@@ -14,6 +27,8 @@ import warnings
 from pathlib import Path
 
 EXIT_BAD_INPUT = 2
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE
+log = logging.getLogger("legjax")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -21,9 +36,31 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"legjax: error: {message}\n")
 
 
+def _verbosity(parser: argparse.ArgumentParser, default=argparse.SUPPRESS) -> None:
+    """-q / -v, accepted before the verb and after it (a verb's own flags leave an earlier
+    ``legjax -v VERB`` alone: SUPPRESS keeps them out of the namespace unless given)."""
+    g = parser.add_argument_group("output")
+    g.add_argument("-q", "--quiet", action="count", default=default,
+                   help="only warnings and errors on stderr, no progress bar")  # fmt: skip
+    g.add_argument("-v", "--verbose", action="count", default=default,
+                   help="debug detail on stderr (repeatable)")  # fmt: skip
+
+
+class _Sub(_Parser):
+    """Every verb (and figure name) takes -q / -v."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        _verbosity(self)
+
+
 def _parser() -> argparse.ArgumentParser:
+    from legjax._version import __version__
+
     p = _Parser(prog="legjax", description="Sweeps of Cruse-style leg coordination models.")
-    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
+    p.add_argument("--version", action="version", version=f"legjax {__version__}")
+    _verbosity(p, default=0)
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Sub)
     sw = _config_verb(sub, "sweep", "run a config-driven sweep and write a density cube "
                       "(rerunning an interrupted sweep resumes it)",
                       "cube path (overrides output.path)")  # fmt: skip
@@ -41,7 +78,6 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs")
     r.add_argument("--quick", action="store_true", help="reduced grids (minutes; run in CI)")
     r.add_argument("-o", "--output", default="results/reproduce", help="folder for the PNGs")
-    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
     c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
@@ -55,13 +91,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _config_verb(sub, name: str, help: str, out_help: str) -> argparse.ArgumentParser:
-    """A verb that reads a config: CONFIG, -o, --set KEY=VALUE, -q."""
+    """A verb that reads a config: CONFIG, -o, --set KEY=VALUE (and -q / -v, as every verb)."""
     v = sub.add_parser(name, help=help)
     v.add_argument("config", help="TOML config (see docs/config.md)")
     v.add_argument("-o", "--output", help=out_help)
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, value read as TOML (repeatable)")  # fmt: skip
-    v.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return v
 
 
@@ -84,7 +119,7 @@ def _numbers(kind):
 def _add_figure(sub) -> None:
     """``legjax figure NAME ...``: one sub-command per paper figure drawn from the theory."""
     f = sub.add_parser("figure", help="draw a figure: fig3 (theory), gait (footfall plot)")
-    figs = f.add_subparsers(dest="figure", required=True, metavar="NAME")
+    figs = f.add_subparsers(dest="figure", required=True, metavar="NAME", parser_class=_Sub)
     f3 = figs.add_parser("fig3", help="Fig. 3 A-E: trajectories, Sigma, Sigma*, phi*, p(phi*)")
     f3.add_argument("--mechanism", type=_numbers(int), default=1,
                     help="1, 2, 3 or a combination such as 1,2 (default: 1)")  # fmt: skip
@@ -116,7 +151,7 @@ def _load(args, default_out=lambda p: p):
         warnings.simplefilter("always")
         cfg = legjax.load_config(args.config, args.overrides)
     for w in caught:
-        print(f"legjax: warning: {w.message}", file=sys.stderr)
+        log.warning("%s", w.message)
     out = Path(args.output or default_out(Path(cfg.path)))
     if out.is_dir():
         raise legjax.ConfigError(f"output path {out} is a directory")
@@ -124,9 +159,10 @@ def _load(args, default_out=lambda p: p):
 
 
 def _bar(args, total: int, unit: str, desc: str):
-    """(bar, progress): a tqdm bar on stderr (None with -q) and the ``progress(done, total)``
-    callback the engines call (None with -q)."""
-    if args.quiet:
+    """(bar, progress): a tqdm bar on stderr and the ``progress(done, total)`` callback the
+    engines call; both None with -q or when stderr is not a terminal (a log file or a pipe
+    would collect every redraw)."""
+    if args.quiet or not sys.stderr.isatty():
         return None, None
     from tqdm import tqdm
 
@@ -215,8 +251,8 @@ def _sweep(args) -> int:
     if store.done_before:
         note = (f" (chunk size {store.chunk_size} from the sweep directory, not "
                 f"{store.resumed_from})" if store.resumed_from else "")  # fmt: skip
-        print(f"resuming {store.dir}: {len(store.done_before)} of {store.n_chunks} chunks "
-              f"already done{note}", file=sys.stderr)  # fmt: skip
+        log.info("resuming %s: %d of %d chunks already done%s", store.dir,
+                 len(store.done_before), store.n_chunks, note)  # fmt: skip
     runs = cfg.n_runs
     legs = 2 if cfg.network is None else len(cfg.network.legs)
     steps = cfg.n_transient + cfg.n_window
@@ -238,13 +274,47 @@ def _sweep(args) -> int:
         f", {legs * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
     print(f"wrote {out}: {runs} runs x {legs} legs x {steps} steps ({what}: {shown}) "
           f"in {wall:.1f} s{rate}")  # fmt: skip
-    if "clusters" in ds:
-        many = ds["clusters"].where(ds["clusters"] > 1, drop=True)
-        if many.size:
-            parts = [f"vbar {float(v):.3g}: {int(n)}" for v, n in
-                     zip(many["vbar"].values, many.values.max(axis=0), strict=True)]  # fmt: skip
-            print("multistable slices (distinct phase clusters): " + ", ".join(parts))
+    for line in multistable(ds):
+        print(line)
     return 0
+
+
+def multistable(ds) -> list[str]:
+    """The report of a network cube's multistable slices: one line per combination of the
+    non-vbar dims of ``clusters`` (alpha, and any other) that has a slice with more than one
+    phase cluster, listing ``vbar V: N`` for those slices; [] for a cube without
+    ``clusters`` (pairs, theory) or without multistability.
+
+    Example (one alpha): ``multistable slices (distinct phase clusters): vbar 0.78: 3, ...``;
+    with several alphas each line names its alpha: ``... at alpha 2: vbar 0.82: 2``.
+    """
+    import numpy as np
+
+    if "clusters" not in ds:
+        return []
+    n = ds["clusters"].transpose(..., "vbar")
+    others = n.dims[:-1]
+    vbar = n["vbar"].values
+    lines = []
+    for idx in np.ndindex(*n.shape[:-1]):
+        parts = [f"vbar {float(v):.3g}: {int(k)}"
+                 for v, k in zip(vbar, n.values[idx], strict=True) if k > 1]  # fmt: skip
+        if not parts:
+            continue
+        # a dim of length 1 (the usual lone alpha) needs no label
+        where = ", ".join(f"{d} {_label(ds, d, i)}" for d, i in zip(others, idx, strict=True)
+                          if ds.sizes[d] > 1)  # fmt: skip
+        at = f" at {where}" if where else ""
+        lines.append(f"multistable slices (distinct phase clusters){at}: " + ", ".join(parts))
+    return lines
+
+
+def _label(ds, dim: str, i: int) -> str:
+    """Position ``i`` along ``dim`` as text: its coordinate (``%g`` for numbers), else ``i``."""
+    if dim not in ds.coords:
+        return str(i)
+    v = ds[dim].values[i]
+    return f"{float(v):g}" if ds[dim].dtype.kind in "iuf" else str(v)
 
 
 def _cube_hash(path: Path) -> str | None:
@@ -278,27 +348,50 @@ def _plot(args) -> int:
 
 
 def _info(args) -> int:
+    """What a cube (or chart) holds: dims, the swept coordinates, variables, status counts
+    (by the variable's own ``flag_meanings``), multistable slices, attributes, the config.
+    Works for any number of starts, alphas, legs (a coordinate of length 0 included)."""
     import legjax
-    from legjax.cube import reduce
 
     ds = legjax.open_cube(args.cube)
     print(f"{args.cube}")
     print("dims: " + ", ".join(f"{d}={n}" for d, n in ds.sizes.items()))
     for name in ("start", "alpha", "vbar", "leg"):
         if name in ds.coords:
-            v = ds[name].values
-            print(f"  {name}: {len(v)} values" + (f", {v[0]} .. {v[-1]}" if len(v) else ""))
+            print(f"  {name}: {_values(ds, name)}")
     print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
     if "status" in ds:
-        st = ds["status"].values
-        print("status: " + ", ".join(f"{n} {int((st == k).sum())}"
-                                     for k, n in enumerate(reduce.STATUS)))  # fmt: skip
+        print("status: " + _status_counts(ds["status"]))
+    for line in multistable(ds):
+        print(line)
     for k, v in ds.attrs.items():
         if k not in ("config", "network_toml"):
             print(f"  {k}: {v}")
     if "config" in ds.attrs:
         print("config:\n" + "\n".join("  " + line for line in ds.attrs["config"].splitlines()))
     return 0
+
+
+def _values(ds, name: str, show: int = 8) -> str:
+    """``N values: a, b, c`` (all of them up to ``show``), else ``N values, first .. last``."""
+    n = ds.sizes[name]
+    labels = [_label(ds, name, i) for i in (range(n) if n <= show else (0, n - 1))]
+    if n <= show:
+        return f"{n} values" + (": " + ", ".join(labels) if n else "")
+    return f"{n} values, {labels[0]} .. {labels[1]}"
+
+
+def _status_counts(status) -> str:
+    """``name count, ...`` over the flags of a status variable (``flag_meanings`` /
+    ``flag_values`` when it has them, else the sweep's ``reduce.STATUS``)."""
+    import numpy as np
+
+    from legjax.cube import reduce
+
+    names = str(status.attrs.get("flag_meanings", "")).split() or list(reduce.STATUS)
+    values = status.attrs.get("flag_values", np.arange(len(names)))
+    v = status.values
+    return ", ".join(f"{n} {int((v == k).sum())}" for k, n in zip(values, names, strict=False))
 
 
 def _compare(args) -> int:
@@ -323,6 +416,8 @@ def _figure(args) -> int:
     def tag(v):
         return "+".join(f"{x:g}" for x in (v if isinstance(v, tuple) else (v,)))
 
+    for note in _config_sign_notes(args.mechanism, args.alpha):
+        log.warning("%s", note)
     name = f"fig3_M{tag(args.mechanism)}_vbar{args.vbar:g}_alpha{tag(args.alpha)}_{args.start}"
     try:  # theory rejects bad parameters with ValueError: bad input, not a crash
         out = figures.fig3(args.mechanism, args.vbar, args.alpha, args.start,
@@ -332,6 +427,17 @@ def _figure(args) -> int:
         return EXIT_BAD_INPUT
     print(f"wrote {out}")
     return 0
+
+
+def _config_sign_notes(mechanism, alpha) -> list[str]:
+    """``--alpha`` values of the sign the paper does not take, as ``sweep`` warns
+    (``config.alpha_sign_note``); a length mismatch is left to the theory to refuse."""
+    from legjax.config import alpha_sign_note
+
+    ms = mechanism if isinstance(mechanism, tuple) else (mechanism,)
+    al = alpha if isinstance(alpha, tuple) else (alpha,)
+    notes = (alpha_sign_note("--alpha", m, [a]) for m, a in zip(ms, al, strict=False))
+    return [n for n in notes if n]
 
 
 def _gait(args) -> int:
@@ -352,12 +458,60 @@ def _gait(args) -> int:
     return 0
 
 
+class _Format(logging.Formatter):
+    """``legjax: warning: ...`` for warnings (the one-line style of errors), the bare message
+    for status, ``legjax: debug: ...`` with -v."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        msg = record.getMessage()
+        if record.levelno == logging.INFO:
+            return msg
+        return f"legjax: {record.levelname.lower()}: {msg}"
+
+
+def _setup_logging(verbosity: int) -> None:
+    """The ``legjax`` logger to this call's stderr: INFO by default, WARNING with -q, DEBUG
+    with -v (``verbosity`` = number of -v minus number of -q)."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Format())
+    log.handlers[:] = [handler]
+    log.propagate = False
+    log.setLevel(logging.WARNING if verbosity < 0 else logging.DEBUG if verbosity else logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    """The ``legjax`` command; returns the exit status. Output cut short by a closed pipe
+    ends quietly with ``EXIT_BROKEN_PIPE`` (the recipe of Python's ``signal`` docs: stdout
+    pointed at devnull, so the interpreter's final flush cannot raise again)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        rc = _main(argv)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout without a file descriptor (a test's capture)
+            pass
+        return EXIT_BROKEN_PIPE
+    return rc
+
+
+def _main(argv: list[str]) -> int:
+    parser = _parser()
+    if not argv:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
+    args = parser.parse_args(argv)
+    args.quiet, args.verbose = args.quiet or 0, args.verbose or 0
+    _setup_logging(args.verbose - args.quiet)
     try:
         from legjax.config import ConfigError
         from legjax.cube.io import CubeError
+        from legjax.engine.backend import use_cpu_devices
 
+        n = use_cpu_devices()  # this process only: the command owns it
+        log.debug("XLA CPU devices: %s", n or "unchanged")
         verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare,
                  "theory": _theory, "figure": _figure, "chart": _chart,
                  "reproduce": _reproduce}  # fmt: skip

@@ -14,6 +14,7 @@ the local executor's bit for bit (same backend and dtype on every worker).
 from __future__ import annotations
 
 import contextlib
+import os
 import uuid
 
 import numpy as np
@@ -44,11 +45,24 @@ def _rows(args: tuple, lo: int, hi: int) -> tuple:
 def _run_task(fn, part: tuple, n: int, size: int) -> dict[str, np.ndarray]:
     """One chunk on a worker: ``fn`` on the ``n`` rows of ``part`` padded to ``size`` rows,
     rounded up to a multiple of this process's device count (so it shards evenly whatever
-    the client's count). Importing this module imported legjax first (XLA flags, x64)."""
+    the client's count). float64 is scoped to this call in the worker's thread by
+    ``simulate.run_chunk`` (importing legjax sets nothing); the worker's devices are its own
+    (``_local_cluster_env`` for the clusters legjax starts, the job's ``XLA_FLAGS`` else)."""
     import jax
 
     ndev = len(jax.local_devices())
     return simulate.run_chunk(fn, part, 0, n, -(-size // ndev) * ndev)
+
+
+def _local_cluster_env() -> dict[str, str]:
+    """Environment of the worker processes of a LocalCluster legjax starts (its own processes,
+    so they may be configured): one XLA host device per core, as the ``legjax`` command has
+    (``LEGJAX_CPU_DEVICES`` overrides, 1 disables), unless ``XLA_FLAGS`` already sets a count."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    n = os.environ.get("LEGJAX_CPU_DEVICES") or str(os.cpu_count() or 1)
+    if "host_platform_device_count" in flags or n == "1":
+        return {}
+    return {"XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count={n}".strip()}
 
 
 class DaskExecutor:
@@ -85,9 +99,10 @@ class DaskExecutor:
             else:
                 cluster = stack.enter_context(
                     distributed.LocalCluster(
-                        n_workers=self.workers, threads_per_worker=1, processes=True
+                        n_workers=self.workers, threads_per_worker=1, processes=True,
+                        env=_local_cluster_env(),
                     )
-                )
+                )  # fmt: skip
                 client = stack.enter_context(distributed.Client(cluster, set_as_default=False))
             yield client
 

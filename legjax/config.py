@@ -348,6 +348,17 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     )  # fmt: skip
 
 
+def alpha_sign_note(key: str, mechanism: int, alpha) -> str | None:
+    """The warning for strengths of the sign the paper does not take (alpha_1 > 0, or
+    alpha_2, alpha_3 < 0), None when all are the paper's; such values are still computed."""
+    a = np.asarray(alpha, dtype=float)
+    if np.all(a <= 0 if mechanism == 1 else a >= 0):
+        return None
+    want = "<= 0 (M1 delays)" if mechanism == 1 else ">= 0 (M2/M3 advance)"
+    return (f"{key}: the paper takes alpha_{mechanism} {want}; values of the other sign are "
+            "simulated as given")  # fmt: skip
+
+
 def check_resolution(dt: float, D: float, vp: float, vbar_max: float, window: float | None):
     """Refuse an Euler ``dt`` too coarse to resolve the model (``ConfigError`` naming
     ``integrate.dt`` and the phase it misses).
@@ -387,14 +398,9 @@ def _pair(full: dict) -> tuple[int, np.ndarray, np.ndarray, list[str]]:
     if isinstance(mechanism, bool) or mechanism not in (1, 2, 3):
         raise ConfigError(f"network.mechanism must be 1, 2 or 3, got {mechanism!r}")
     alpha = _grid("sweep.alpha", sw["alpha"])
-    sign_ok = alpha <= 0 if mechanism == 1 else alpha >= 0
-    if not np.all(sign_ok):
-        want = "<= 0 (M1 delays)" if mechanism == 1 else ">= 0 (M2/M3 advance)"
-        warnings.warn(
-            f"sweep.alpha: the paper takes alpha_{mechanism} {want}; values of the other sign "
-            "are simulated as given",
-            stacklevel=3,
-        )
+    note = alpha_sign_note("sweep.alpha", mechanism, alpha)
+    if note:
+        warnings.warn(note, stacklevel=3)
     ic = sw["ic"]
     if not isinstance(ic, dict):
         raise ConfigError(f"sweep.ic must be a table {{num, start}}, got {ic!r}")

@@ -431,12 +431,15 @@ def _figure(args) -> int:
 
 def _config_sign_notes(mechanism, alpha) -> list[str]:
     """``--alpha`` values of the sign the paper does not take, as ``sweep`` warns
-    (``config.alpha_sign_note``); a length mismatch is left to the theory to refuse."""
+    (``config.alpha_sign_note``); none for parameters the theory will refuse (an unknown
+    mechanism, a length mismatch), so a refusal stays one line."""
     from legjax.config import alpha_sign_note
 
     ms = mechanism if isinstance(mechanism, tuple) else (mechanism,)
     al = alpha if isinstance(alpha, tuple) else (alpha,)
-    notes = (alpha_sign_note("--alpha", m, [a]) for m, a in zip(ms, al, strict=False))
+    if len(ms) != len(al) or not set(ms) <= {1, 2, 3}:
+        return []
+    notes = (alpha_sign_note("--alpha", m, [a]) for m, a in zip(ms, al, strict=True))
     return [n for n in notes if n]
 
 

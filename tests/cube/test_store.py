@@ -64,7 +64,8 @@ def test_sigkill_then_rerun_resumes_and_matches_uninterrupted(tmp_path, monkeypa
     real = simulate.run_chunk
     monkeypatch.setattr(simulate, "run_chunk", lambda *a: calls.append(a[2]) or real(*a))
     capsys.readouterr()
-    assert cli.main(["sweep", str(cfg_path), "-o", str(out), "-q", "--keep-chunks"]) == 0
+    # no -q: the resume note is status (the legjax logger's INFO), which -q silences
+    assert cli.main(["sweep", str(cfg_path), "-o", str(out), "--keep-chunks"]) == 0
     assert f"{len(before)} of 40 chunks already done" in capsys.readouterr().err
     assert len(calls) == 40 - len(before)  # only the missing chunks were computed
     cfg = config.load(cfg_path)

@@ -33,11 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
-# legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
-# jax itself is only imported inside functions, after this line has run.
+# One XLA CPU device per core, as the legjax command has: importing legjax changes nothing,
+# so ask for them before jax first computes (float64 is scoped to legjax's own calls).
 import legjax
 from legjax import config
 from legjax.engine import reference, simulate
+
+legjax.use_cpu_devices()
 
 FULL_GRID = (50, 200)  # (vbar, ICs per start), the Fig. 4 caption
 QUICK_GRID = (10, 40)

@@ -32,9 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-# legjax must be imported before jax: it sets XLA_FLAGS (one CPU device per core) and x64.
+# One XLA CPU device per core, as the legjax command has: importing legjax changes nothing,
+# so ask for them before jax first computes (float64 is scoped to legjax's own calls).
+import legjax
 from legjax import config
 from legjax.engine import reference, simulate
+
+legjax.use_cpu_devices()
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_euler  # noqa: E402

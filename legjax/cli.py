@@ -147,15 +147,25 @@ def _load(args, default_out=lambda p: p):
     """The validated config (warnings printed as one line each) and the output path."""
     import legjax
 
+    cfg = _config(args)
+    out = Path(args.output or default_out(Path(cfg.path)))
+    if out.is_dir():
+        raise legjax.ConfigError(f"output path {out} is a directory")
+    return cfg, out
+
+
+def _config(args):
+    """``legjax.load_config(args.config, args.overrides)`` with its warnings logged as one
+    line each (``legjax: warning: ...``), not Python's file:line warning format."""
+    import legjax
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = legjax.load_config(args.config, args.overrides)
     for w in caught:
         log.warning("%s", w.message)
-    out = Path(args.output or default_out(Path(cfg.path)))
-    if out.is_dir():
-        raise legjax.ConfigError(f"output path {out} is a directory")
-    return cfg, out
+    log.debug("config %s: hash %s, %d runs", args.config, cfg.hash()[:12], cfg.n_runs)
+    return cfg
 
 
 def _bar(args, total: int, unit: str, desc: str):
@@ -444,10 +454,9 @@ def _config_sign_notes(mechanism, alpha) -> list[str]:
 
 
 def _gait(args) -> int:
-    import legjax
     from legjax.plot import gait
 
-    cfg = legjax.load_config(args.config, args.overrides)
+    cfg = _config(args)
     out = args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png"
     try:  # out-of-range ic, alpha index, times: bad input, not a crash
         data = gait.gait_data(cfg, args.vbar, ic=args.ic, alpha_index=args.alpha_index,

@@ -223,14 +223,15 @@ def test_dt_resolution_rule(D, vbar_max, window, ok, bad):
         config.check_resolution(bad, D, 1.0, vbar_max, window)
 
 
-def test_coarse_dt_refused_in_one_line_and_shipped_configs_pass(capsys):
+def test_coarse_dt_refused_in_one_line_and_shipped_configs_pass(tmp_path, capsys):
     """dt = 0.5 (50 and 100 s are whole steps of it, so only resolution can object) is
     refused with exit 2 and one line naming integrate.dt; every shipped sweep config keeps
     the paper's dt = 0.01; the exact method has no step and is not checked."""
-    assert cli.main(["sweep", QUICK, "--set", "integrate.dt=0.5", "-o", "never.nc"]) == 2
+    never = tmp_path / "never.nc"
+    assert cli.main(["sweep", QUICK, "--set", "integrate.dt=0.5", "-o", str(never)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "integrate.dt = 0.5" in err[0] and "shortest phase" in err[0]
-    assert not Path("never.nc").exists()
+    assert not never.exists()
     for path in sorted((ROOT / "configs").glob("*.toml")):
         if "[chart]" not in path.read_text():
             assert legjax.load_config(path).dt == 0.01, path

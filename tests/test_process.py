@@ -46,7 +46,11 @@ cfg = legjax.load_config(sys.argv[3], sets)
 
 
 def main():
-    legjax.write_cube(legjax.run_sweep(cfg), out + "/local.nc")
+    import numpy as np
+
+    ds = legjax.run_sweep(cfg)
+    state["numpy_results"] = all(type(v.data) is np.ndarray for v in ds.variables.values())
+    legjax.write_cube(ds, out + "/local.nc")
     state["x64_after_sweep"] = bool(jax.config.jax_enable_x64)
     state["user_default_dtype"] = str(jnp.zeros(1).dtype)
     box = {}
@@ -112,8 +116,10 @@ def test_import_changes_no_global_state(fresh):
     assert state["num_cpu_devices"] in (None, -1)  # jax's "not set"
     assert state["x64_after_sweep"] is False and state["x64_at_end"] is False
     assert state["xla_flags_at_end"] is None
-    # the user's own arrays keep JAX's default precision after legjax computed in float64
+    # the user's own arrays keep JAX's default precision after legjax computed in float64,
+    # and the cube holds numpy arrays (a float64 jax array would turn float32 in user code)
     assert state["user_default_dtype"] == "float32"
+    assert state["numpy_results"] is True
 
 
 def test_python_sweep_is_float64_and_equals_the_cli(fresh):

@@ -7,7 +7,10 @@
   would be truncated to float32 by the user's next operation. The scope is thread-local, so a
   Dask worker thread enters it itself (``simulate.run_chunk`` is the one place every chunk,
   local or remote, is computed). ``integrate.dtype = "float32"`` stays float32 inside it:
-  every array legjax builds has an explicit dtype.
+  every array legjax builds has an explicit dtype. The jax building blocks (``model.step``,
+  ``simulate.run_one`` / ``run_batch``, ``exact.one_cycle`` / ``run_one``), composed inside
+  other traced code, follow the caller's setting: call them under ``jax.enable_x64(True)``
+  for float64.
 - ``use_cpu_devices``: one XLA host device per core, so a sweep shards its runs over every
   core. A process-wide setting, so only the ``legjax`` command calls it (``cli.main``); in a
   notebook call it yourself right after ``import legjax``, before any JAX computation.

@@ -6,10 +6,14 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-import legjax  # noqa: F401  (enables x64 and the host devices before jax is used)
+import legjax
 from legjax import config
 from legjax.cube import reduce
 from legjax.engine import reference, simulate
+
+# One XLA host device per core, as the legjax command has (before jax first computes), so
+# the suite exercises the sharded path. float64 is not switched on here: legjax scopes it.
+legjax.use_cpu_devices()
 
 BIN = 0.0075  # the paper's bin width
 
@@ -127,3 +131,14 @@ def affine_count(pieces: list) -> int:
             n += 1
         prev = ((s, c, col), b)
     return n
+
+
+@pytest.fixture
+def x64():
+    """float64 JAX for a test that calls the engine's jax building blocks (``run_one``,
+    ``one_cycle``, ``model.step``) directly: legjax's entry points scope x64 themselves
+    (``legjax.engine.backend``), its building blocks follow the caller's setting."""
+    import jax
+
+    with jax.enable_x64(True):
+        yield

@@ -418,7 +418,7 @@ def _info(args) -> int:
     print("dims: " + ", ".join(f"{d}={n}" for d, n in ds.sizes.items()))
     for name in ("start", "alpha", "vbar", "leg"):
         if name in ds.coords:
-            print(f"  {name}: {_values(ds, name)}")
+            print(f"  {name}: {_dim_values(ds, name)}")
     print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
     if "status" in ds:
         print("status: " + _status_counts(ds["status"]))
@@ -432,7 +432,7 @@ def _info(args) -> int:
     return 0
 
 
-def _values(ds, name: str, show: int = 8) -> str:
+def _dim_values(ds, name: str, show: int = 8) -> str:
     """``N values: a, b, c`` (all of them up to ``show``), else ``N values, first .. last``."""
     n = ds.sizes[name]
     labels = [_label(ds, name, i) for i in (range(n) if n <= show else (0, n - 1))]

@@ -38,7 +38,7 @@ def _rows(args: tuple, lo: int, hi: int) -> tuple:
     copied or compiled on the client before serialisation)."""
     import jax
 
-    return jax.tree_util.tree_map(lambda a: np.asarray(a[lo:hi]), args)
+    return jax.tree_util.tree_map(np.asarray, simulate.rows(args, lo, hi))
 
 
 def _run_task(fn, part: tuple, n: int, size: int) -> dict[str, np.ndarray]:

@@ -130,6 +130,20 @@ class Network:
             a[c.channel, self.legs.index(c.sender), self.legs.index(c.receiver)] += v
         return a
 
+    def tensor_rows(self, vbar: np.ndarray, scale: np.ndarray) -> np.ndarray:
+        """``tensor(vbar[r], scale[r])`` for every row r, (rows, len(CHANNELS), L, L), with
+        the same floating-point operations in the same order (so equal bit for bit), without a
+        Python loop over rows."""
+        vbar, scale = np.asarray(vbar, np.float64), np.asarray(scale, np.float64)
+        L = len(self.legs)
+        a = np.zeros((len(vbar), len(CHANNELS), L, L))
+        for c in self.couplings:
+            v = c.alpha * (scale if self.is_scaled(c) else np.ones_like(scale))
+            if c.variant == "velocity":
+                v = v * vbar / c.vbar_ref
+            a[:, c.channel, self.legs.index(c.sender), self.legs.index(c.receiver)] += v
+        return a
+
     def durations(self) -> tuple[tuple[int, int, float], ...]:
         """Static ``(sender, receiver, duration)`` of every M2 "duration" entry."""
         return tuple(
@@ -138,17 +152,21 @@ class Network:
             if c.channel == CHANNELS.index("M2T")
         )
 
-    def initial_states(self, ipep: float, iaep: float) -> tuple[np.ndarray, np.ndarray]:
-        """``x0 (n_ic, L)``, ``prot0 (n_ic, L)`` bool: every leg uniform in [IPEP, IAEP] x
-        {v_p, v_r} (the Fig. 2 protocol). Initial state ``i`` is drawn from its own stream
-        ``numpy.random.default_rng([seed, i])``, so it depends on (seed, i) only: chunking,
-        reordering or growing a sweep never changes which state a run gets."""
+    def initial_states(
+        self, ipep: float, iaep: float, idx: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``x0 (n, L)``, ``prot0 (n, L)`` bool for the initial states ``idx`` (default: all
+        ``n_ic``): every leg uniform in [IPEP, IAEP] x {v_p, v_r} (the Fig. 2 protocol).
+        Initial state ``i`` is drawn from its own stream ``numpy.random.default_rng([seed,
+        i])``, so it depends on (seed, i) only: chunking, reordering or growing a sweep never
+        changes which state a run gets, and a chunk draws only its own states."""
         L = len(self.legs)
-        x0, prot0 = np.empty((self.n_ic, L)), np.empty((self.n_ic, L), bool)
-        for i in range(self.n_ic):
-            rng = np.random.default_rng([self.seed, i])
-            x0[i] = rng.uniform(ipep, iaep, L)
-            prot0[i] = rng.integers(0, 2, L).astype(bool)
+        idx = range(self.n_ic) if idx is None else idx
+        x0, prot0 = np.empty((len(idx), L)), np.empty((len(idx), L), bool)
+        for n, i in enumerate(idx):
+            rng = np.random.default_rng([self.seed, int(i)])
+            x0[n] = rng.uniform(ipep, iaep, L)
+            prot0[n] = rng.integers(0, 2, L).astype(bool)
         return x0, prot0
 
     def data(self) -> dict[str, Any]:

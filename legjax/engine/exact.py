@@ -336,26 +336,41 @@ def window_cycles(t1: np.ndarray, transient: float, window: float) -> tuple[np.n
     return lo.astype(np.int32), hi.astype(np.int32)
 
 
+def pair_rows(cfg) -> tuple[simulate.Rows, tuple[int, ...], int]:
+    """The runs of a pair sweep for the exact engine, as ``(Rows of (x, prot, params, k_lo,
+    k_hi), grid_shape, n_cycles)`` in the Euler grid's C order over ``(start, alpha, vbar,
+    ic)`` (``simulate.pair_rows``, whose couplings ``alpha[:, k, 0, 1]`` become ``a``); the
+    static cycle count comes from the shortest period, so it is the whole grid's."""
+    dtype = np.dtype(cfg.dtype)
+    euler, shape = simulate.pair_rows(cfg)
+    vbar_v = np.asarray(cfg.vbar, np.float64)
+    _, k_hi_all = window_cycles(period(vbar_v, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient,
+                                cfg.window)  # fmt: skip
+
+    def build(lo: int, hi: int):
+        state, sp = euler(lo, hi)
+        vbar = vbar_v[np.unravel_index(np.arange(lo, hi, dtype=np.int64), shape)[2]]
+        ur = vbar * cfg.vp
+        k_lo, k_hi = window_cycles(period(vbar, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient,
+                                   cfg.window)  # fmt: skip
+        params = ExactParams(
+            ur=ur.astype(dtype), a=np.ascontiguousarray(sp.alpha[:, :, 0, 1]).astype(dtype),
+            vp=cfg.vp, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c, max_events=cfg.max_events,
+        )  # fmt: skip
+        return (state.x[:, 1].copy(), state.prot[:, 1].copy(), params, k_lo, k_hi)
+
+    return simulate.Rows(euler.n, build), shape, max(int(k_hi_all.max()) + 1, 0)
+
+
 def pair_grid(cfg) -> tuple[tuple, tuple[int, ...], int]:
-    """Flat runs of a pair sweep for the exact engine, in the Euler grid's C order over
-    ``(start, alpha, vbar, ic)`` (``simulate.pair_grid``, whose couplings ``alpha[:, k, 0, 1]``
-    become ``a``).
+    """Flat runs of a pair sweep for the exact engine, all at once (``pair_rows``).
 
     Returns ``((x, prot, params, k_lo, k_hi), grid_shape, n_cycles)``: L2's initial state
     (runs,), ``ExactParams`` with (runs,) / (runs, 3) leaves, the window cycles (runs,) and the
     static cycle count (the largest ``k_hi + 1``, from the shortest period).
     """
-    dtype = np.dtype(cfg.dtype)
-    state, sp, shape = simulate.pair_grid(cfg)
-    vbar = np.broadcast_to(np.asarray(cfg.vbar, np.float64)[None, None, :, None], shape).ravel()
-    ur = vbar * cfg.vp
-    k_lo, k_hi = window_cycles(period(vbar, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient, cfg.window)
-    params = ExactParams(
-        ur=ur.astype(dtype), a=np.ascontiguousarray(sp.alpha[:, :, 0, 1]).astype(dtype),
-        vp=cfg.vp, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c, max_events=cfg.max_events,
-    )  # fmt: skip
-    args = (state.x[:, 1].copy(), state.prot[:, 1].copy(), params, k_lo, k_hi)
-    return args, shape, max(int(k_hi.max()) + 1, 0)
+    r, shape, n_cycles = pair_rows(cfg)
+    return r(0, r.n), shape, n_cycles
 
 
 def run_chunks(
@@ -371,5 +386,5 @@ def run_chunks(
 
 def run_sweep_results(cfg, progress: Callable | None = None, **kw):
     """Every run of the pair sweep ``cfg``: ``(results, grid_shape)`` for ``io.make_cube``."""
-    args, shape, n_cycles = pair_grid(cfg)
-    return run_chunks(args, n_cycles, chunk_size=cfg.chunk_size, progress=progress, **kw), shape
+    grid, shape, n_cycles = pair_rows(cfg)
+    return run_chunks(grid, n_cycles, chunk_size=cfg.chunk_size, progress=progress, **kw), shape

@@ -22,6 +22,7 @@ import dataclasses
 import functools
 import importlib
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -325,32 +326,112 @@ def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 
     return _CACHE[key]
 
 
+@dataclasses.dataclass(frozen=True)
+class Rows:
+    """Per-run inputs built on demand: ``build(lo, hi)`` returns the pytree of rows
+    ``lo:hi`` of a grid of ``n`` runs, so a sweep never holds the inputs of the whole grid
+    (``map_chunks`` builds each chunk's rows as it starts it)."""
+
+    n: int
+    build: Callable
+
+    def __call__(self, lo: int, hi: int):
+        return self.build(lo, hi)
+
+
+def rows(args, lo: int, hi: int):
+    """Rows ``lo:hi`` of ``args``: a ``Rows`` (built now) or pytrees of arrays (sliced)."""
+    if isinstance(args, Rows):
+        return args(lo, hi)
+    return jax.tree_util.tree_map(lambda a: a[lo:hi], args)
+
+
+def n_rows(args) -> int:
+    """Length of the run axis of ``args`` (a ``Rows`` or pytrees of arrays)."""
+    return args.n if isinstance(args, Rows) else jax.tree_util.tree_leaves(args)[0].shape[0]
+
+
+def _grid_index(shape: tuple[int, ...], lo: int, hi: int) -> tuple[np.ndarray, ...]:
+    """Grid indices of the flat runs ``lo:hi`` (C order over ``shape``)."""
+    return np.unravel_index(np.arange(lo, hi, dtype=np.int64), shape)
+
+
+def pair_rows(cfg) -> tuple[Rows, tuple[int, ...]]:
+    """The runs of a pair sweep as ``(Rows of (state, params), grid_shape)``, flat in C order
+    over ``(start, alpha, vbar, ic)``; ``pair_grid`` builds all of them."""
+    dtype = np.dtype(cfg.dtype)
+    shape = (len(cfg.starts), len(cfg.alpha), len(cfg.vbar), len(cfg.x0))
+    prot_of = np.array([s == "protraction" for s in cfg.starts])
+    alpha_v, vbar_v, x0_v = (np.asarray(v, np.float64) for v in (cfg.alpha, cfg.vbar, cfg.x0))
+
+    def build(lo: int, hi: int) -> tuple[LegState, StepParams]:
+        i_s, i_a, i_v, i_x = _grid_index(shape, lo, hi)
+        runs = hi - lo
+        x = np.stack([np.full(runs, cfg.ipep), x0_v[i_x]], axis=1).astype(dtype)
+        prot = np.stack([np.ones(runs, bool), prot_of[i_s]], axis=1)
+        a = np.zeros((runs, 3, 2, 2), dtype)
+        a[:, cfg.mechanism - 1, 0, 1] = alpha_v[i_a]
+        # v_r * dt as (-vbar * v_p) * dt, the order the numpy baseline uses too.
+        dxr = ((-vbar_v[i_v] * cfg.vp) * cfg.dt).astype(dtype)
+        dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
+        params = StepParams(
+            dxp=dxp, dxr=dxr, alpha=a, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+            pattern=((cfg.mechanism - 1, 0, 1),),
+        )  # fmt: skip
+        return LegState(x, prot), params
+
+    return Rows(math.prod(shape), build), shape
+
+
 def pair_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
     """Flat runs of a pair sweep, in C order over ``(start, alpha, vbar, ic)``.
 
     L1 (the sender, leg 0) starts at ``(IPEP, v_p)``; L2 at ``x0`` in the start's velocity.
     Returns numpy-backed ``(state, params, grid_shape)`` with a leading run axis of length
-    ``prod(grid_shape)``.
+    ``prod(grid_shape)`` (all runs at once: for small grids; sweeps use ``pair_rows``).
     """
+    r, shape = pair_rows(cfg)
+    return (*r(0, r.n), shape)
+
+
+def _network_pattern(cfg) -> tuple[tuple[int, int, int], ...]:
+    """``coupling_pattern`` of the whole grid's tensors, one speed row at a time (the
+    pattern is static: every chunk must compile to the same step)."""
+    net, L = cfg.network, len(cfg.network.legs)
+    nz = np.zeros((5, L, L), bool)
+    scale = np.asarray(cfg.alpha, np.float64)
+    for v in np.asarray(cfg.vbar, np.float64):
+        t = net.tensor_rows(np.full(len(scale), v), scale).astype(np.dtype(cfg.dtype))
+        nz |= np.any(t != 0, axis=0)
+    return tuple((int(k), int(j), int(i)) for k, j, i in zip(*np.nonzero(nz), strict=False))
+
+
+def network_rows(cfg) -> tuple[Rows, tuple[int, ...]]:
+    """The runs of a network sweep as ``(Rows of (state, params), grid_shape)``, flat in C
+    order over ``(alpha, vbar, ic)``; ``network_grid`` builds all of them."""
+    net = cfg.network
     dtype = np.dtype(cfg.dtype)
-    shape = (len(cfg.starts), len(cfg.alpha), len(cfg.vbar), len(cfg.x0))
-    prot2, alpha, vbar, x0 = np.meshgrid(
-        np.array([s == "protraction" for s in cfg.starts]),
-        cfg.alpha, cfg.vbar, cfg.x0, indexing="ij",
-    )  # fmt: skip
-    runs = x0.size
-    x = np.stack([np.full(runs, cfg.ipep), x0.ravel()], axis=1).astype(dtype)
-    prot = np.stack([np.ones(runs, bool), prot2.ravel()], axis=1)
-    a = np.zeros((runs, 3, 2, 2), dtype)
-    a[:, cfg.mechanism - 1, 0, 1] = alpha.ravel()
-    # v_r * dt as (-vbar * v_p) * dt, the order the numpy baseline uses too.
-    dxr = ((-vbar.ravel() * cfg.vp) * cfg.dt).astype(dtype)
-    dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
-    params = StepParams(
-        dxp=dxp, dxr=dxr, alpha=a, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
-        pattern=((cfg.mechanism - 1, 0, 1),),
-    )  # fmt: skip
-    return LegState(x, prot), params, shape
+    shape = (len(cfg.alpha), len(cfg.vbar), net.n_ic)
+    alpha_v, vbar_v = np.asarray(cfg.alpha, np.float64), np.asarray(cfg.vbar, np.float64)
+    durations = tuple((j, i, int(np.floor(d / cfg.dt + 1e-9))) for j, i, d in net.durations())
+    pattern = _network_pattern(cfg)
+
+    def build(lo: int, hi: int) -> tuple[LegState, StepParams]:
+        i_a, i_v, i_x = _grid_index(shape, lo, hi)
+        runs = hi - lo
+        alpha = net.tensor_rows(vbar_v[i_v], alpha_v[i_a]).astype(dtype)
+        dxr = ((-vbar_v[i_v] * cfg.vp) * cfg.dt).astype(dtype)
+        dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
+        ics, inverse = np.unique(i_x, return_inverse=True)  # each state drawn once
+        x0, prot0 = net.initial_states(cfg.ipep, cfg.iaep, ics)
+        x, prot = x0[inverse].astype(dtype), prot0[inverse]
+        params = StepParams(
+            dxp=dxp, dxr=dxr, alpha=alpha, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+            pattern=pattern, durations=durations,
+        )  # fmt: skip
+        return LegState(x, prot, initial_timer(x, prot, params)), params
+
+    return Rows(math.prod(shape), build), shape
 
 
 def network_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
@@ -358,42 +439,24 @@ def network_grid(cfg) -> tuple[LegState, StepParams, tuple[int, ...]]:
 
     ``alpha`` values scale the swept coupling groups (``legjax.network``); initial state
     ``ic`` is the same for every (alpha, vbar) (``Network.initial_states``). Returns
-    numpy-backed ``(state, params, grid_shape)`` with a leading run axis.
+    numpy-backed ``(state, params, grid_shape)`` with a leading run axis (all runs at once:
+    for small grids; sweeps use ``network_rows``).
     """
-    net = cfg.network
-    dtype = np.dtype(cfg.dtype)
-    x0, prot0 = net.initial_states(cfg.ipep, cfg.iaep)
-    na, nv, ni = len(cfg.alpha), len(cfg.vbar), net.n_ic
-    shape = (na, nv, ni)
-    tensors = np.stack([np.stack([net.tensor(v, a) for v in cfg.vbar]) for a in cfg.alpha])
-    runs = na * nv * ni
-    alpha = np.broadcast_to(tensors[:, :, None], (na, nv, ni, *tensors.shape[2:]))
-    alpha = alpha.reshape(runs, *tensors.shape[2:]).astype(dtype)
-    vbar = np.broadcast_to(cfg.vbar[None, :, None], shape).ravel()
-    dxr = ((-vbar * cfg.vp) * cfg.dt).astype(dtype)
-    dxp = np.full(runs, cfg.vp * cfg.dt, dtype)
-    x = np.broadcast_to(x0, (na * nv, *x0.shape)).reshape(runs, -1).astype(dtype)
-    prot = np.broadcast_to(prot0, (na * nv, *prot0.shape)).reshape(runs, -1)
-    durations = tuple((j, i, int(np.floor(d / cfg.dt + 1e-9))) for j, i, d in net.durations())
-    params = StepParams(
-        dxp=dxp, dxr=dxr, alpha=alpha, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
-        pattern=coupling_pattern(alpha), durations=durations,
-    )  # fmt: skip
-    return LegState(x, prot, initial_timer(x, prot, params)), params, shape
+    r, shape = network_rows(cfg)
+    return (*r(0, r.n), shape)
 
 
 def _take(tree, lo: int, hi: int, size: int):
-    """Rows lo:hi of every leaf, padded to ``size`` rows by repeating the last row (so every
-    chunk has one static shape and compiles once)."""
+    """Rows lo:hi of ``tree`` (a ``Rows`` or pytrees of arrays), padded to ``size`` rows by
+    repeating the last row (so every chunk has one static shape and compiles once)."""
 
-    def cut(a):
-        part = a[lo:hi]
+    def pad(a):
         if hi - lo < size:
-            pad = np.repeat(part[-1:], size - (hi - lo), axis=0)
-            part = np.concatenate([part, pad], axis=0)
-        return part
+            extra = np.repeat(a[-1:], size - (hi - lo), axis=0)
+            a = np.concatenate([a, extra], axis=0)
+        return a
 
-    return jax.tree_util.tree_map(cut, tree)
+    return jax.tree_util.tree_map(pad, rows(tree, lo, hi))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -421,30 +484,49 @@ def run_chunk(fn, args: tuple, lo: int, hi: int, size: int) -> dict[str, np.ndar
     return {f: np.asarray(getattr(out, f))[: hi - lo] for f in out._fields}
 
 
+class Bounds:
+    """Row bounds ``(lo, hi)`` of chunk ``k`` of ``runs`` rows in chunks of ``chunk_size``,
+    computed on demand (a sequence: no list of every chunk's bounds is held)."""
+
+    def __init__(self, runs: int, chunk_size: int):
+        self.runs, self.chunk_size = int(runs), int(chunk_size)
+
+    def __len__(self) -> int:
+        return -(-self.runs // self.chunk_size)
+
+    def __getitem__(self, k: int) -> tuple[int, int]:
+        if not 0 <= k < len(self):
+            raise IndexError(k)
+        return k * self.chunk_size, min((k + 1) * self.chunk_size, self.runs)
+
+
 def map_chunks(
-    fn, args: tuple, *, chunk_size: int, progress=None, store=None, executor=None
-) -> dict[str, np.ndarray]:
+    fn, args, *, chunk_size: int, progress=None, store=None, executor=None, collect=True
+) -> dict[str, np.ndarray] | None:
     """``fn(*args)`` over row chunks of at most ``chunk_size`` runs, results concatenated.
 
-    args: pytrees whose array leaves share a leading run axis. fn: a batched function of
-    them (a ``Kernel``, or any callable when run locally) returning a NamedTuple of arrays
-    with that run axis. Chunk ``k`` is rows ``[k * chunk_size, (k + 1) * chunk_size)``, padded
-    to a multiple of the local device count (so it shards evenly; every chunk has one shape
-    and ``fn`` compiles once). ``progress(done_runs, total_runs)`` is called after each chunk.
+    args: a ``Rows`` (each chunk's rows built when it starts) or pytrees whose array leaves
+    share a leading run axis. fn: a batched function of them (a ``Kernel``, or any callable
+    when run locally) returning a NamedTuple of arrays with that run axis. Chunk ``k`` is rows
+    ``[k * chunk_size, (k + 1) * chunk_size)``, padded to a multiple of the local device count
+    (so it shards evenly; every chunk has one shape and ``fn`` compiles once).
+    ``progress(done_runs, total_runs)`` is called after each chunk.
 
     store: a ``legjax.cube.store.SweepStore``: its chunk size wins, its finished chunks are skipped
     and every new one is saved as soon as it is done. executor: None (this process) or an
     object with ``map(fn, args, bounds, todo, size, finish)`` (``legjax.cluster``).
+    collect: False (with a store) returns None instead of every run's results, which then
+    stay in the store only (``io.write_store_cube`` assembles the cube region by region).
     Returns the NamedTuple's fields as numpy arrays with a leading run axis.
     """
-    runs = jax.tree_util.tree_leaves(args)[0].shape[0]
+    runs = n_rows(args)
     if store is not None:
         chunk_size = store.chunk_size
-    bounds = [(lo, min(lo + chunk_size, runs)) for lo in range(0, runs, chunk_size)]
+    bounds = Bounds(runs, chunk_size)
     ndev = len(jax.local_devices())
     size = -(-min(chunk_size, runs) // ndev) * ndev
     done = store.done() if store is not None else set()
-    todo = [k for k in range(len(bounds)) if k not in done]
+    todo = (k for k in range(len(bounds)) if k not in done)
     finished = sum(bounds[k][1] - bounds[k][0] for k in done)
     parts: dict[int, dict] = {}
     if progress is not None and finished:
@@ -464,9 +546,9 @@ def map_chunks(
         for k in todo:
             finish(k, run_chunk(fn, args, *bounds[k], size))
     else:
-        executor.map(fn, args, bounds, todo, size, finish)
+        executor.map(fn, args, bounds, list(todo), size, finish)
     if store is not None:
-        return store.assemble()
+        return store.assemble() if collect else None
     ordered = [parts[k] for k in range(len(bounds))]
     return {f: np.concatenate([p[f] for p in ordered]) for f in ordered[0]}
 
@@ -491,6 +573,22 @@ def run_chunks(
     """
     fn = Kernel("legjax.engine.simulate", "compiled_batch", (n_transient, n_window, ref))
     return map_chunks(fn, (state, params), chunk_size=chunk_size, progress=progress, **kw)
+
+
+def run_rows(
+    grid: Rows,
+    *,
+    n_transient: int,
+    n_window: int,
+    chunk_size: int,
+    ref: int = 0,
+    progress=None,
+    **kw,
+) -> dict[str, np.ndarray] | None:
+    """``run_chunks`` over the runs of ``grid`` (``pair_rows`` / ``network_rows``), each
+    chunk's inputs built when it starts (``kw``: ``map_chunks``' store, executor, collect)."""
+    fn = Kernel("legjax.engine.simulate", "compiled_batch", (n_transient, n_window, ref))
+    return map_chunks(fn, grid, chunk_size=chunk_size, progress=progress, **kw)
 
 
 def onset_steps(state: LegState, params: StepParams, n_steps: int, max_onsets: int) -> np.ndarray:

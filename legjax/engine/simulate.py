@@ -33,7 +33,6 @@ from legjax.engine.model import (
     LegState,
     StepParams,
     aep,
-    coupling_pattern,
     has_aep_channel,
     initial_timer,
     step,

@@ -31,13 +31,18 @@ def _parser() -> argparse.ArgumentParser:
                     help="recompute, even over OUT or OUT.parts/ of another config")  # fmt: skip
     sw.add_argument("--keep-chunks", action="store_true",
                     help="keep the sweep directory OUT.parts/ after writing the cube")  # fmt: skip
+    sw.add_argument("--dry-run", action="store_true",
+                    help="print the sweep's disk and memory estimates; write nothing")  # fmt: skip
     pl = sub.add_parser("plot", help="draw a cube (Figs. 2, 4B1) or a chart (Figs. 4A-6A)")
     pl.add_argument("cube")
     pl.add_argument("-o", "--output", help="PNG path (default: the cube's path with .png)")
-    _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
-                 "cube path (default: output.path with -theory.nc)")  # fmt: skip
-    _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return maps "
-                 "(Figs. 4A, 5A, 6A)", "chart path (default: output.path)")  # fmt: skip
+    th = _config_verb(sub, "theory", "theoretical densities p(phi*) with a sweep's schema",
+                      "cube path (default: output.path with -theory.nc)")  # fmt: skip
+    ch = _config_verb(sub, "chart", "parameter chart over (vbar, alpha) from the exact return "
+                      "maps (Figs. 4A, 5A, 6A)", "chart path (default: output.path)")  # fmt: skip
+    for v in (th, ch):
+        v.add_argument("--overwrite", action="store_true",
+                       help="recompute, even over an OUT of another kind or config")  # fmt: skip
     r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs")
     r.add_argument("--quick", action="store_true", help="reduced grids (minutes; run in CI)")
     r.add_argument("-o", "--output", default="results/reproduce", help="folder for the PNGs")
@@ -136,17 +141,22 @@ def _bar(args, total: int, unit: str, desc: str):
 
 def _theory(args) -> int:
     import legjax
+    from legjax.cube.store import output_lock
     from legjax.theory.cube import run_theory
 
     cfg, out = _load(args, lambda p: p.with_name(p.stem + "-theory.nc"))
-    bar, progress = _bar(args, len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar), "slice", "theory")
-    t0 = time.perf_counter()
-    try:
-        ds = run_theory(cfg, progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
-    legjax.write_cube(ds, out)
+    with output_lock(out):
+        if _up_to_date(out, ("theory", "theory", cfg.hash()), args.overwrite):
+            return 0
+        n = len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar)
+        bar, progress = _bar(args, n, "slice", "theory")
+        t0 = time.perf_counter()
+        try:
+            ds = run_theory(cfg, progress=progress)
+        finally:
+            if bar is not None:
+                bar.close()
+        legjax.write_cube(ds, out)
     print(f"wrote {out}: {ds.sizes['vbar'] * ds.sizes['alpha'] * ds.sizes['start']} slices "
           f"in {time.perf_counter() - t0:.1f} s")  # fmt: skip
     return 0
@@ -154,22 +164,81 @@ def _theory(args) -> int:
 
 def _chart(args) -> int:
     from legjax.cube.io import write_cube
+    from legjax.cube.store import output_lock
     from legjax.theory import chart
 
     cfg = chart.load_chart_config(args.config, args.overrides)
     out = Path(args.output or cfg.path)
-    bar, progress = _bar(args, len(cfg.vbar), "row", "chart")
-    t0 = time.perf_counter()
-    try:
-        ds = chart.run_chart(cfg, progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
-    write_cube(ds, out)
+    if out.is_dir():
+        raise chart.ConfigError(f"output path {out} is a directory")
+    with output_lock(out):
+        if _up_to_date(out, ("chart", "chart", _chart_hash(cfg.toml())), args.overwrite):
+            return 0
+        bar, progress = _bar(args, len(cfg.vbar), "row", "chart")
+        t0 = time.perf_counter()
+        try:
+            ds = chart.run_chart(cfg, progress=progress)
+        finally:
+            if bar is not None:
+                bar.close()
+        write_cube(ds, out)
     n = ds.sizes["vbar"] * ds.sizes["alpha"]
     print(f"wrote {out}: {n} points, {ds.sizes['region']} regions (signatures) in "
           f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
     return 0
+
+
+def _chart_hash(text: str) -> str:
+    """sha256 of a chart config's TOML minus ``output.path`` and ``chart.workers`` (where
+    and with how many processes a chart is computed do not change it)."""
+    import hashlib
+    import tomllib
+
+    import tomli_w
+
+    data = tomllib.loads(text)
+    data.get("output", {}).pop("path", None)
+    data.get("chart", {}).pop("workers", None)
+    return hashlib.sha256(tomli_w.dumps(data).encode()).hexdigest()
+
+
+def _identity(path: Path) -> tuple[str, str, str] | None:
+    """``(kind, method, config hash)`` of the legjax file at ``path`` (kind "sweep",
+    "theory" or "chart"), None if it is no readable legjax cube or chart."""
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            attrs = dict(ds.attrs)
+    except (OSError, ValueError):
+        return None
+    if attrs.get("kind") == "chart":
+        return ("chart", "chart", _chart_hash(str(attrs.get("config", ""))))
+    if "config_hash" not in attrs:
+        return None
+    method = str(attrs.get("method", "?"))
+    return ("theory" if method == "theory" else "sweep", method, str(attrs["config_hash"]))
+
+
+def _up_to_date(out: Path, mine: tuple[str, str, str], overwrite: bool) -> bool:
+    """True if ``out`` already holds this verb's result (same kind, method and config hash);
+    False if there is nothing to keep (no file, or ``overwrite``); raises ``ConfigError``
+    (one line naming ``--overwrite``, the file untouched) for anything else."""
+    from legjax.config import ConfigError
+
+    if overwrite or not out.exists():
+        return False
+    theirs = _identity(out)
+    if theirs == mine:
+        print(f"{out} is up to date (it holds this config's {mine[0]} ({mine[1]}), hash "
+              f"{mine[2][:12]}); --overwrite recomputes it")  # fmt: skip
+        return True
+    what = ("a file that is no legjax cube" if theirs is None else
+            f"a {theirs[0]} ({theirs[1]}) of config hash {theirs[2][:12]}")  # fmt: skip
+    raise ConfigError(
+        f"{out} holds {what}, not this config's {mine[0]} ({mine[1]}, hash {mine[2][:12]}); "
+        "use --overwrite to replace it, or another -o"
+    )
 
 
 def _reproduce(args) -> int:
@@ -195,67 +264,141 @@ def _reproduce(args) -> int:
 
 
 def _sweep(args) -> int:
-    import legjax
     from legjax.cube import reduce
+    from legjax.cube.store import SweepStore, output_lock
+    from legjax.sweep import write_sweep
 
     cfg, out = _load(args)
-    from legjax.cube.store import SweepStore, parts_dir
-
-    if out.exists() and not args.overwrite and not parts_dir(out).exists():
-        theirs = _cube_hash(out)
-        if theirs == cfg.hash():
-            print(f"{out} is up to date (it holds this config's cube, hash {theirs[:12]}); "
-                  "--overwrite recomputes it")  # fmt: skip
+    if args.dry_run:
+        return _dry_run(cfg, out)
+    with output_lock(out):
+        if _up_to_date(out, ("sweep", cfg.method, cfg.hash()), args.overwrite):
             return 0
-        raise legjax.ConfigError(
-            f"{out} holds a cube of another config (hash {str(theirs)[:12]}, this config "
-            f"{cfg.hash()[:12]}); use --overwrite to replace it, or another -o"
-        )
-    store = SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)
-    if store.done_before:
-        note = (f" (chunk size {store.chunk_size} from the sweep directory, not "
-                f"{store.resumed_from})" if store.resumed_from else "")  # fmt: skip
-        print(f"resuming {store.dir}: {len(store.done_before)} of {store.n_chunks} chunks "
-              f"already done{note}", file=sys.stderr)  # fmt: skip
-    runs = cfg.n_runs
-    legs = 2 if cfg.network is None else len(cfg.network.legs)
-    steps = cfg.n_transient + cfg.n_window
-    bar, progress = _bar(args, runs, "run", "sweep")
-    t0 = time.perf_counter()
-    try:
-        ds = legjax.run_sweep(cfg, progress=progress, store=store)
-    finally:
-        if bar is not None:
-            bar.close()
-    legjax.write_cube(ds, out)
-    if not args.keep_chunks:
-        store.remove()
+        store = SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)
+        _check_disk(cfg, out, store)
+        if store.done_before:
+            note = (f" (chunk size {store.chunk_size} from the sweep directory, not "
+                    f"{store.resumed_from})" if store.resumed_from else "")  # fmt: skip
+            print(f"resuming {store.dir}: {len(store.done_before)} of {store.n_chunks} chunks "
+                  f"already done{note}", file=sys.stderr)  # fmt: skip
+        runs = cfg.n_runs
+        legs = 2 if cfg.network is None else len(cfg.network.legs)
+        steps = cfg.n_transient + cfg.n_window
+        bar, progress = _bar(args, runs, "run", "sweep")
+        t0 = time.perf_counter()
+        try:
+            _, counts = write_sweep(cfg, out, store, progress=_timed(progress, store, t0))
+        finally:
+            if bar is not None:
+                bar.close()
+        if not args.keep_chunks:
+            store.remove()
     wall = time.perf_counter() - t0
-    counts = {n: int((ds["status"].values == k).sum()) for k, n in enumerate(reduce.STATUS)}
-    shown = ", ".join(f"{n} {c}" for n, c in counts.items() if c)
+    shown = ", ".join(f"{n} {c}" for n, c in zip(reduce.STATUS, counts, strict=True) if c)
     what = "run statuses" if cfg.network is None else "(run, leg) statuses"
     rate = "" if cfg.method == "exact" else (
         f", {legs * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
     print(f"wrote {out}: {runs} runs x {legs} legs x {steps} steps ({what}: {shown}) "
           f"in {wall:.1f} s{rate}")  # fmt: skip
+    import xarray as xr
+
+    with xr.open_dataset(out, engine="h5netcdf") as ds:  # lazily: only clusters is read
+        _report_clusters(ds)
+    return 0
+
+
+def _report_clusters(ds) -> None:
     if "clusters" in ds:
         many = ds["clusters"].where(ds["clusters"] > 1, drop=True)
         if many.size:
             parts = [f"vbar {float(v):.3g}: {int(n)}" for v, n in
                      zip(many["vbar"].values, many.values.max(axis=0), strict=True)]  # fmt: skip
             print("multistable slices (distinct phase clusters): " + ", ".join(parts))
+
+
+def _timed(progress, store, t0: float):
+    """``progress`` that also logs, after the first chunk computed here, how long the rest
+    should take (at that chunk's rate, compilation included: an upper estimate)."""
+    import logging
+
+    log = logging.getLogger("legjax")
+    start = sum(store.bounds(k)[1] - store.bounds(k)[0] for k in store.done_before)
+    said = False
+
+    def call(done: int, total: int) -> None:
+        nonlocal said
+        if progress is not None:
+            progress(done, total)
+        if not said and done > start:
+            said = True
+            wall = time.perf_counter() - t0
+            rest = wall / (done - start) * (total - done)
+            log.info(f"first chunk: {done - start} runs in {wall:.1f} s (compilation "
+                     f"included); estimated {_duration(rest)} for the other {total - done} "
+                     "runs")  # fmt: skip
+
+    return call
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} PB"
+
+
+def _free_disk(out: Path) -> int:
+    """Free bytes on the file system that will hold ``out`` (its nearest existing folder)."""
+    import shutil
+
+    d = out.absolute().parent
+    while not d.exists():
+        d = d.parent
+    return shutil.disk_usage(d).free
+
+
+def _check_disk(cfg, out: Path, store) -> None:
+    """Refuse (one line, with the figures) a sweep whose chunk files and cube cannot fit on
+    the free disk; finished chunks of a resumed sweep are already paid for."""
+    from legjax.config import ConfigError
+    from legjax.sweep import estimate
+
+    est = estimate(cfg)
+    left = 1 - len(store.done_before) / max(store.n_chunks, 1)
+    need, free = est.cube + int(est.chunks * left), _free_disk(out)
+    if need > free:
+        raise ConfigError(
+            f"{out} needs {_size(need)} of disk (cube {_size(est.cube)} + chunk files "
+            f"{_size(est.chunks * left)}) but {_size(free)} is free there; reduce the grid "
+            "or write elsewhere (-o)"
+        )
+
+
+def _dry_run(cfg, out: Path) -> int:
+    """``legjax sweep --dry-run``: the plan, disk and memory estimates; nothing written."""
+    from legjax.sweep import estimate
+
+    est = estimate(cfg)
+    free = _free_disk(out)
+    need = est.cube + est.chunks
+    fits = "fits" if need <= free else "does NOT fit: the sweep would be refused"
+    print(f"{out}: {est.runs:,} runs ({' x '.join(map(str, cfg.grid_shape))}) in "
+          f"{est.n_chunks:,} chunks of {est.chunk_size:,}")  # fmt: skip
+    print(f"disk: cube {_size(est.cube)} + chunk files {_size(est.chunks)} (removed once the "
+          f"cube is written) = {_size(need)}; free {_size(free)}: {fits}")  # fmt: skip
+    print(f"memory: peak about {_size(est.memory)} (run.max_memory {_size(cfg.max_memory)} "
+          "sizes the chunks)")  # fmt: skip
+    print("dry run: nothing was written")
     return 0
-
-
-def _cube_hash(path: Path) -> str | None:
-    """The ``config_hash`` attribute of the file at ``path``, None if it is no legjax cube."""
-    import xarray as xr
-
-    try:
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            return ds.attrs.get("config_hash")
-    except (OSError, ValueError):
-        return None
 
 
 def _plot(args) -> int:

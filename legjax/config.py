@@ -66,6 +66,8 @@ AUTO_CHUNK_MAX = 16384
 _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "kib": 2**10, "mib": 2**20,
           "gib": 2**30}  # fmt: skip
 _GRID_KEYS = {"start", "stop", "num"}
+MAX_AXIS = 10**7  # values per grid axis (vbar, alpha, ic): the axes are held in memory
+MIN_BIN_WIDTH = 1e-6  # a density has ceil(1 / bin_width) bins
 _IC_KEYS = {"num", "start"}
 
 
@@ -189,6 +191,8 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Confi
         raise ConfigError(f"config file not found: {path}") from None
     except OSError as e:
         raise ConfigError(f"cannot read config {path}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start}): a config is TOML") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -218,25 +222,9 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     _check_keys(data)
     user = data if user is None else user
     full = _with_defaults(data)
-    m, net, sw = full["model"], full["network"], full["sweep"]
-    integ, red, out, run = (
-        full["integrate"],
-        full["reduce"],
-        full["output"],
-        full["run"],
-    )
-
-    iaep, ipep = _num("model.iaep", m["iaep"]), _num("model.ipep", m["ipep"])
-    vp, c = _num("model.vp", m["vp"]), _num("model.c", m["c"])
-    if not iaep > ipep:
-        raise ConfigError(f"model.iaep ({iaep}) must be greater than model.ipep ({ipep})")
-    if not vp > 0:
-        raise ConfigError(f"model.vp must be > 0 (protraction velocity), got {vp}")
-    if not 0 < c < 1:
-        raise ConfigError(f"model.c must lie in (0, 1) (M2 window, eq. 3), got {c}")
-
-    preset = _choice("network.preset", net["preset"], PRESETS)
-    vbar = _grid("sweep.vbar", sw["vbar"])
+    model = _model(full["model"])
+    preset = _choice("network.preset", full["network"]["preset"], PRESETS)
+    vbar = _grid("sweep.vbar", full["sweep"]["vbar"])
     if np.any(vbar <= 0):
         raise ConfigError(f"sweep.vbar must be > 0 (vbar = -v_r / v_p), got min {vbar.min()}")
     if preset == "pair":
@@ -246,7 +234,34 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
         mechanism, x0, starts = 0, np.empty(0), ()
         network, alpha = _network_section(full, user)
         uses_m2_window = any(c.channel == 1 for c in network.couplings)
+    integ = _integrate(full["integrate"], model, vbar, network, uses_m2_window)
+    red = _reduce(full["reduce"], network)
+    path = full["output"]["path"]
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
+    run = _run(full["run"], network)
+    return Config(
+        **model, preset=preset, mechanism=int(mechanism), vbar=vbar, alpha=alpha, x0=x0,
+        starts=tuple(starts), **integ, **red, path=path, data=full, network=network, **run,
+    )  # fmt: skip
 
+
+def _model(m: dict) -> dict[str, float]:
+    """``[model]``: iaep > ipep, vp > 0, c in (0, 1)."""
+    iaep, ipep = _num("model.iaep", m["iaep"]), _num("model.ipep", m["ipep"])
+    vp, c = _num("model.vp", m["vp"]), _num("model.c", m["c"])
+    if not iaep > ipep:
+        raise ConfigError(f"model.iaep ({iaep}) must be greater than model.ipep ({ipep})")
+    if not vp > 0:
+        raise ConfigError(f"model.vp must be > 0 (protraction velocity), got {vp}")
+    if not 0 < c < 1:
+        raise ConfigError(f"model.c must lie in (0, 1) (M2 window, eq. 3), got {c}")
+    return {"iaep": iaep, "ipep": ipep, "vp": vp, "c": c}
+
+
+def _integrate(integ: dict, model: dict, vbar: np.ndarray, network, uses_m2_window: bool):
+    """``[integrate]``: method, dtype, dt, transient, window and their step counts, checked
+    against the slowest cycle and (Euler) the M2 window and durations."""
     method = _choice("integrate.method", integ["method"], METHODS)
     exact = method == "exact"
     if exact and network is not None:
@@ -254,9 +269,7 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
                           'engine follows one receiver); networks use "euler"')  # fmt: skip
     if exact:  # recorded in the exact cube's config; Euler configs keep their old hashes
         integ.setdefault("max_events", OPTIONAL["integrate"]["max_events"])
-    max_events = integ.get("max_events", OPTIONAL["integrate"]["max_events"])
-    if isinstance(max_events, bool) or not isinstance(max_events, int) or max_events < 1:
-        raise ConfigError(f"integrate.max_events must be an integer >= 1, got {max_events!r}")
+    max_events = _int("integrate.max_events", integ.get("max_events", 64), 1)
     dtype = _choice("integrate.dtype", integ["dtype"], DTYPES)
     dt = _num("integrate.dt", integ["dt"])
     transient = _num("integrate.transient", integ["transient"])
@@ -265,23 +278,8 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
         raise ConfigError(f"integrate.dt must be > 0, got {dt}")
     if transient < 0:
         raise ConfigError(f"integrate.transient must be >= 0, got {transient}")
-    # The exact engine has no step: durations need not be whole steps, and its step counts
-    # are only nominal.
-    n_transient = round(transient / dt) if exact else _steps("integrate.transient", transient, dt)
-    n_window = round(window / dt) if exact else _steps("integrate.window", window, dt)
-    D = iaep - ipep
-    longest = D / vp + D / (float(vbar.min()) * vp)
-    if window < longest:
-        raise ConfigError(
-            f"integrate.window = {window} is shorter than one cycle of the slowest run "
-            f"(D/v_p + D/(vbar v_p) = {longest:.4g} at vbar = {vbar.min():g}): no phase "
-            "could be defined"
-        )
-    if 0 < transient < longest:
-        raise ConfigError(
-            f"integrate.transient = {transient} is shorter than one cycle of the slowest run "
-            f"({longest:.4g}); use 0 to measure from t = 0 or at least one cycle"
-        )
+    _check_times(model, vbar, dt, transient, window)
+    iaep, vp, c = model["iaep"], model["vp"], model["c"]
     if not exact and uses_m2_window and float(vbar.max()) * vp * dt >= c * abs(iaep):
         raise ConfigError(
             f"integrate.dt = {dt} is too large for the M2 window: a retracting sender moves "
@@ -294,24 +292,66 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
                 f"M2 duration {d} of {network.legs[j]} -> {network.legs[i]} is shorter than "
                 f"integrate.dt = {dt}: the mechanism would never act"
             )
-    if not exact and n_transient + n_window >= 2**31 - 1:
-        raise ConfigError("integrate: transient + window needs more than 2^31 steps")
+    # The exact engine has no step: durations need not be whole steps, and its step counts
+    # are only nominal.
+    if exact:
+        n_transient, n_window = _nominal_steps(transient, window, dt)
+    else:
+        n_transient = _steps("integrate.transient", transient, dt)
+        n_window = _steps("integrate.window", window, dt)
+        if n_transient + n_window >= 2**31 - 1:
+            raise ConfigError("integrate: transient + window needs more than 2^31 steps")
+    return {"method": method, "dt": dt, "transient": transient, "window": window,
+            "dtype": dtype, "n_transient": n_transient, "n_window": n_window,
+            "max_events": max_events}  # fmt: skip
 
+
+def _check_times(model: dict, vbar: np.ndarray, dt, transient, window) -> None:
+    """The window must hold one cycle of the slowest run, the transient none or one."""
+    D, vp = model["iaep"] - model["ipep"], model["vp"]
+    longest = D / vp + D / (float(vbar.min()) * vp)
+    if window < longest:
+        raise ConfigError(
+            f"integrate.window = {window} is shorter than one cycle of the slowest run "
+            f"(D/v_p + D/(vbar v_p) = {longest:.4g} at vbar = {vbar.min():g}): no phase "
+            "could be defined"
+        )
+    if 0 < transient < longest:
+        raise ConfigError(
+            f"integrate.transient = {transient} is shorter than one cycle of the slowest run "
+            f"({longest:.4g}); use 0 to measure from t = 0 or at least one cycle"
+        )
+
+
+def _nominal_steps(transient: float, window: float, dt: float) -> tuple[int, int]:
+    """The exact method's nominal step counts (what Euler at ``dt`` would take)."""
+    n_t, n_w = transient / dt, window / dt
+    if not (math.isfinite(n_t) and math.isfinite(n_w)) or n_t + n_w >= 2**63:
+        raise ConfigError(f"integrate.dt = {dt} is too small for transient + window = "
+                          f"{transient + window} (the nominal step count overflows)")  # fmt: skip
+    return round(n_t), round(n_w)
+
+
+def _reduce(red: dict, network) -> dict:
+    """``[reduce]``: bin width; cluster tolerance and minimum size (networks record them)."""
     bin_width = _num("reduce.bin_width", red["bin_width"])
     if not 0 < bin_width <= 1:
         raise ConfigError(f"reduce.bin_width must lie in (0, 1], got {bin_width}")
+    if bin_width < MIN_BIN_WIDTH:
+        raise ConfigError(f"reduce.bin_width = {bin_width} is below {MIN_BIN_WIDTH:g}: "
+                          "more than 10^6 bins per density")  # fmt: skip
     if network is not None:  # multistability counts exist for networks only
         for key, value in OPTIONAL["reduce"].items():
             red.setdefault(key, value)
     cluster_tol = _num("reduce.cluster_tol", red.get("cluster_tol", 0.02))
     if not 0 < cluster_tol < 0.5:
         raise ConfigError(f"reduce.cluster_tol must lie in (0, 0.5) cycles, got {cluster_tol}")
-    cluster_min = red.get("cluster_min_size", 2)
-    if isinstance(cluster_min, bool) or not isinstance(cluster_min, int) or cluster_min < 1:
-        raise ConfigError(f"reduce.cluster_min_size must be an integer >= 1, got {cluster_min!r}")
-    path = out["path"]
-    if not isinstance(path, str) or not path:
-        raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
+    cluster_min = _int("reduce.cluster_min_size", red.get("cluster_min_size", 2), 1)
+    return {"bin_width": bin_width, "cluster_tol": cluster_tol, "cluster_min_size": cluster_min}
+
+
+def _run(run: dict, network) -> dict:
+    """``[run]``: memory budget, chunk size ("auto": from the budget), executor."""
     max_memory = _bytes("run.max_memory", run["max_memory"])
     chunk = run["chunk_size"]
     if chunk == "auto":
@@ -326,19 +366,15 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     address = run.get("address", "")
     if not isinstance(address, str):
         raise ConfigError(f'run.address must be a string ("" = a LocalCluster), got {address!r}')
-    workers = run.get("workers", 2)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"run.workers must be an integer >= 1, got {workers!r}")
+    workers = _int("run.workers", run.get("workers", 2), 1)
+    return {"chunk_size": chunk, "max_memory": max_memory, "executor": executor,
+            "address": address, "workers": workers}  # fmt: skip
 
-    return Config(
-        iaep=iaep, ipep=ipep, vp=vp, c=c, preset=preset, mechanism=int(mechanism),
-        vbar=vbar, alpha=alpha, x0=x0, starts=tuple(starts),
-        method=method, dt=dt, transient=transient, window=window, dtype=dtype,
-        bin_width=bin_width, path=path, chunk_size=chunk, n_transient=n_transient,
-        n_window=n_window, max_events=max_events, data=full, network=network,
-        cluster_tol=cluster_tol, cluster_min_size=cluster_min, max_memory=max_memory,
-        executor=executor, address=address, workers=workers,
-    )  # fmt: skip
+
+def _int(key: str, value: Any, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ConfigError(f"{key} must be an integer >= {lo}, got {value!r}")
+    return value
 
 
 def _pair(full: dict) -> tuple[int, np.ndarray, np.ndarray, list[str]]:
@@ -373,9 +409,7 @@ def _pair(full: dict) -> tuple[int, np.ndarray, np.ndarray, list[str]]:
         raise ConfigError("sweep.ic.seed is for networks (random initial states); the pair "
                           "preset takes equally spaced positions of L2")  # fmt: skip
     _check_subkeys("sweep.ic", ic, _IC_KEYS)
-    num = ic.get("num", DEFAULTS["sweep"]["ic"]["num"])
-    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-        raise ConfigError(f"sweep.ic.num must be an integer >= 1, got {num!r}")
+    num = _axis_len("sweep.ic.num", ic.get("num", DEFAULTS["sweep"]["ic"]["num"]))
     starts = ic.get("start", DEFAULTS["sweep"]["ic"]["start"])
     if isinstance(starts, str):
         starts = [starts]
@@ -454,16 +488,22 @@ def _grid(key: str, value: Any) -> np.ndarray:
         missing = _GRID_KEYS - set(value)
         if missing:
             raise ConfigError(f"{key} needs {{start, stop, num}}; missing {sorted(missing)}")
-        num = value["num"]
-        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-            raise ConfigError(f"{key}.num must be an integer >= 1, got {num!r}")
+        num = _axis_len(f"{key}.num", value["num"])
         start = _num(f"{key}.start", value["start"])
         stop = _num(f"{key}.stop", value["stop"])
-        return np.linspace(start, stop, num)
+        with np.errstate(over="ignore", invalid="ignore"):
+            arr = np.linspace(start, stop, num)
+        if not np.all(np.isfinite(arr)):
+            raise ConfigError(f"{key}: {{start, stop}} = {{{start}, {stop}}} is too wide to "
+                              "space evenly in floating point")  # fmt: skip
+        if len(np.unique(arr)) != num:
+            raise ConfigError(f"{key}: {num} values from {start} to {stop} are not distinct")
+        return arr
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         value = [value]
     if not isinstance(value, list) or not value:
         raise ConfigError(f"{key} must be a list of numbers or {{start, stop, num}}, got {value!r}")
+    _axis_len(f"{key} (length)", len(value))
     arr = np.array([_num(f"{key}[{i}]", v) for i, v in enumerate(value)])
     if len(np.unique(arr)) != len(arr):
         raise ConfigError(f"{key} has duplicate values: {value}")
@@ -498,8 +538,18 @@ def _bytes(key: str, value: Any) -> int:
     return n
 
 
+def _axis_len(key: str, num: Any) -> int:
+    """The length of one grid axis: an integer in [1, MAX_AXIS]."""
+    num = _int(key, num, 1)
+    if num > MAX_AXIS:
+        raise ConfigError(f"{key} = {num} is above {MAX_AXIS:,} values per grid axis")
+    return num
+
+
 def _steps(key: str, duration: float, dt: float) -> int:
     n = duration / dt
+    if not math.isfinite(n) or n >= 2**63:
+        raise ConfigError(f"{key} = {duration} is more than 2^63 steps of dt = {dt}")
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
         raise ConfigError(f"{key} = {duration} is not a whole number of steps of dt = {dt}")
     return int(round(n))

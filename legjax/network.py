@@ -35,6 +35,7 @@ CHANNELS = ("M1", "M2", "M3", "M4", "M2T")
 
 HEXAPOD_LEGS = ("L1", "L2", "L3", "R1", "R2", "R3")
 DEFAULT_REFERENCE = "L3"
+MAX_IC = 10**6  # initial states are drawn (and their clusters counted) per slice, in memory
 VARIANTS = {1: ("paper",), 2: ("paper", "duration"), 3: ("paper", "velocity"), 4: ("paper",)}
 _ENTRY_KEYS = {"mechanism", "from", "to", "alpha", "group", "variant", "duration", "vbar_ref"}
 
@@ -262,6 +263,10 @@ def parse(net: dict, sweep: dict, *, preset: str) -> Network:
     for key, v, lo in (("num", num, 1), ("seed", seed, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise NetworkError(f"sweep.ic.{key} must be an integer >= {lo}, got {v!r}")
+    if seed >= 2**63:
+        raise NetworkError(f"sweep.ic.seed must be below 2^63, got {seed}")
+    if num > MAX_IC:
+        raise NetworkError(f"sweep.ic.num = {num} is above {MAX_IC:,} initial states")
     return Network(preset=preset, legs=tuple(legs), couplings=couplings, reference=reference,
                    scaled=tuple(scaled), n_ic=num, seed=seed)  # fmt: skip
 

@@ -233,12 +233,15 @@ def _up_to_date(out: Path, mine: tuple[str, str, str], overwrite: bool) -> bool:
         print(f"{out} is up to date (it holds this config's {mine[0]} ({mine[1]}), hash "
               f"{mine[2][:12]}); --overwrite recomputes it")  # fmt: skip
         return True
-    what = ("a file that is no legjax cube" if theirs is None else
-            f"a {theirs[0]} ({theirs[1]}) of config hash {theirs[2][:12]}")  # fmt: skip
-    raise ConfigError(
-        f"{out} holds {what}, not this config's {mine[0]} ({mine[1]}, hash {mine[2][:12]}); "
-        "use --overwrite to replace it, or another -o"
-    )
+    if theirs is None:
+        what = f"a file that is no legjax cube, not this config's {mine[0]}"
+    elif theirs[:2] == mine[:2]:
+        what = (f"a {mine[0]} ({mine[1]}) of another config (hash {theirs[2][:12]}, this "
+                f"config {mine[2][:12]})")  # fmt: skip
+    else:
+        what = (f"a {theirs[0]} ({theirs[1]}, hash {theirs[2][:12]}), not this config's "
+                f"{mine[0]} ({mine[1]}, hash {mine[2][:12]})")  # fmt: skip
+    raise ConfigError(f"{out} holds {what}; use --overwrite to replace it, or another -o")
 
 
 def _reproduce(args) -> int:

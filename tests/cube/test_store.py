@@ -114,6 +114,8 @@ def test_leftover_chunks_of_another_config_are_refused(tmp_path, capsys):
     cfg = config.from_dict(__import__("tomllib").loads(SMALL))
     s = store.SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size)
     assert s.n_chunks == 40 and not s.done()
+    assert not s.dir.exists()  # created with its first chunk (issue 12: failed starts)
+    s.write(0, {"phase": np.zeros(10)})  # a leftover chunk; refused before it is read
     other = _write(tmp_path, SMALL.replace("num = 10 }", "num = 5 }"))
     assert cli.main(["sweep", str(other), "-o", str(out), "-q"]) == 2
     assert "holds chunks of another config" in capsys.readouterr().err

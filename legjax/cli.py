@@ -141,11 +141,12 @@ def _bar(args, total: int, unit: str, desc: str):
 
 def _theory(args) -> int:
     import legjax
-    from legjax.cube.store import output_lock
+    from legjax.cube.store import output_lock, remove_stale_temp
     from legjax.theory.cube import run_theory
 
     cfg, out = _load(args, lambda p: p.with_name(p.stem + "-theory.nc"))
     with output_lock(out):
+        remove_stale_temp(out)
         if _up_to_date(out, ("theory", "theory", cfg.hash()), args.overwrite):
             return 0
         n = len(cfg.starts) * len(cfg.alpha) * len(cfg.vbar)
@@ -164,7 +165,7 @@ def _theory(args) -> int:
 
 def _chart(args) -> int:
     from legjax.cube.io import write_cube
-    from legjax.cube.store import output_lock
+    from legjax.cube.store import output_lock, remove_stale_temp
     from legjax.theory import chart
 
     cfg = chart.load_chart_config(args.config, args.overrides)
@@ -172,6 +173,7 @@ def _chart(args) -> int:
     if out.is_dir():
         raise chart.ConfigError(f"output path {out} is a directory")
     with output_lock(out):
+        remove_stale_temp(out)
         if _up_to_date(out, ("chart", "chart", _chart_hash(cfg.toml())), args.overwrite):
             return 0
         bar, progress = _bar(args, len(cfg.vbar), "row", "chart")
@@ -268,13 +270,14 @@ def _reproduce(args) -> int:
 
 def _sweep(args) -> int:
     from legjax.cube import reduce
-    from legjax.cube.store import SweepStore, output_lock
+    from legjax.cube.store import SweepStore, output_lock, remove_stale_temp
     from legjax.sweep import write_sweep
 
     cfg, out = _load(args)
     if args.dry_run:
         return _dry_run(cfg, out)
     with output_lock(out):
+        remove_stale_temp(out)  # of a killed run: we hold the lock, nobody else writes them
         if _up_to_date(out, ("sweep", cfg.method, cfg.hash()), args.overwrite):
             return 0
         store = SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import fcntl
+import glob
 import json
 import os
 import re
@@ -85,6 +86,16 @@ def output_lock(out: str | os.PathLike):
         for d in made:  # folders made for the output, if nothing was written after all
             with contextlib.suppress(OSError):
                 d.rmdir()
+
+
+def remove_stale_temp(out: str | os.PathLike) -> None:
+    """Delete the temporary files a killed writer of ``out`` left (``.OUT.*.tmp`` beside it,
+    ``.*.tmp`` in its sweep directory). Call only while holding ``output_lock(out)``: then no
+    other process is writing them."""
+    out = Path(out)
+    for tmp in [*out.parent.glob(f".{glob.escape(out.name)}.*.tmp"),
+                *parts_dir(out).glob(".*.tmp")]:  # fmt: skip
+        tmp.unlink(missing_ok=True)
 
 
 def _atomic(path: Path, write) -> None:

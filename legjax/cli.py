@@ -7,8 +7,11 @@ stderr and exits with status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import re
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -293,7 +296,9 @@ def _sweep(args) -> int:
         bar, progress = _bar(args, runs, "run", "sweep")
         t0 = time.perf_counter()
         try:
-            _, counts = write_sweep(cfg, out, store, progress=_timed(progress, store, t0))
+            with _sigint_at_safe_points() as check:
+                timed = _timed(progress, store, t0, check)
+                _, counts = write_sweep(cfg, out, store, progress=timed, check=check)
         finally:
             if bar is not None:
                 bar.close()
@@ -322,9 +327,39 @@ def _report_clusters(ds) -> None:
             print("multistable slices (distinct phase clusters): " + ", ".join(parts))
 
 
-def _timed(progress, store, t0: float):
+@contextlib.contextmanager
+def _sigint_at_safe_points():
+    """Ctrl-C during a sweep stops it at the next safe point (after the chunk being computed,
+    or between regions of the cube's assembly) by raising ``KeyboardInterrupt`` from the
+    ``check()`` this yields; a second Ctrl-C raises at once. A ``KeyboardInterrupt`` raised
+    anywhere inside XLA or h5py can be swallowed by a callback or crash the process."""
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None
+        return
+    hit = []
+
+    def handler(signum, frame):
+        if hit:
+            raise KeyboardInterrupt
+        hit.append(signum)
+        print("legjax: stopping after the current chunk (Ctrl-C again to stop at once)",
+              file=sys.stderr)  # fmt: skip
+
+    def check():
+        if hit:
+            raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGINT, handler)
+    try:
+        yield check
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _timed(progress, store, t0: float, check=lambda: None):
     """``progress`` that also logs, after the first chunk computed here, how long the rest
-    should take (at that chunk's rate, compilation included: an upper estimate)."""
+    should take (at that chunk's rate, compilation included: an upper estimate), then calls
+    ``check()`` (a safe point to stop at)."""
     import logging
 
     log = logging.getLogger("legjax")
@@ -342,6 +377,7 @@ def _timed(progress, store, t0: float):
             log.info(f"first chunk: {done - start} runs in {wall:.1f} s (compilation "
                      f"included); estimated {_duration(rest)} for the other {total - done} "
                      "runs")  # fmt: skip
+        check()
 
     return call
 

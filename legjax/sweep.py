@@ -66,18 +66,25 @@ def run_sweep(
 
 
 def write_sweep(
-    cfg: Config, out, store, progress: Callable[[int, int], None] | None = None, *, executor=None
+    cfg: Config,
+    out,
+    store,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    executor=None,
+    check: Callable[[], None] | None = None,
 ) -> tuple[Path, np.ndarray]:
     """Run (or resume) the sweep ``cfg`` into the sweep directory ``store`` and write its cube
     to ``out`` region by region (``io.write_store_cube``): memory stays bounded by the chunk
     size whatever the grid. Returns the path written and the count of each run status
-    (``reduce.STATUS``) over every (run, leg)."""
+    (``reduce.STATUS``) over every (run, leg). ``check()`` is called between regions of
+    the assembly (``io.write_store_cube``)."""
     t0 = time.perf_counter()
     kw = {"store": store, "executor": _executor(cfg, executor), "collect": False}
     _, _, extra = _compute(cfg, progress, **kw)
     extra.update({"executor": cfg.executor, "resumed_chunks": len(store.done_before),
                   "wall_time_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
-    return io.write_store_cube(cfg, store, out, extra)
+    return io.write_store_cube(cfg, store, out, extra, check=check)
 
 
 BASE_MEMORY = 400 * 2**20  # JAX, XLA's compiled kernels and the interpreter (measured ~300 MiB)

@@ -300,7 +300,7 @@ def temp_path(path: Path) -> Path:
 
 
 def write_store_cube(
-    cfg, store, path: str | os.PathLike, extra_attrs=None
+    cfg, store, path: str | os.PathLike, extra_attrs=None, check=None
 ) -> tuple[Path, np.ndarray]:
     """Write the cube of a finished sweep directory (``legjax.cube.store.SweepStore``) to
     ``path`` region by region: one chunk's runs at a time (plus the runs of the one slice
@@ -308,7 +308,9 @@ def write_store_cube(
     file is assembled under a temporary name and renamed over ``path`` once complete
     (HDF5 files are not crash safe; the sweep directory stays the record until then). Equal
     to ``write_cube(make_cube(...))`` in every value and coordinate. Returns the path and the
-    count of each run status (``reduce.STATUS``) over every (run, leg)."""
+    count of each run status (``reduce.STATUS``) over every (run, leg). ``check()``, if
+    given, is called after each region (it may raise, e.g. ``KeyboardInterrupt`` to stop at
+    a safe point; the temporary file is then removed)."""
     import h5netcdf
 
     path = Path(path)
@@ -321,7 +323,7 @@ def write_store_cube(
     try:
         skeleton.to_netcdf(tmp, engine=ENGINE, invalid_netcdf=False)
         with h5netcdf.File(tmp, "a") as f:
-            counts = _fill(f, cfg, lay, store)
+            counts = _fill(f, cfg, lay, store, check or (lambda: None))
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -329,7 +331,7 @@ def write_store_cube(
     return path, counts
 
 
-def _fill(f, cfg, lay: Layout, store) -> np.ndarray:
+def _fill(f, cfg, lay: Layout, store, check) -> np.ndarray:
     """Create and fill the per-run and slice variables of an open h5netcdf file; returns the
     count of each run status (``reduce.STATUS``) over all (run, leg)."""
     tail = () if cfg.network is None else (lay.phased,)
@@ -359,6 +361,7 @@ def _fill(f, cfg, lay: Layout, store) -> np.ndarray:
             for name in slice_vars:
                 _write_rows(var[name], lay.shape[:-1], pend_lo // n_ic + j, stats[name])
         pending, pend_lo = phase[m * n_ic :], pend_lo + m * n_ic
+        check()
     return counts
 
 

@@ -286,7 +286,7 @@ def _entry(i: int, e: Any, legs: list[str]) -> Coupling:
                 f"{where} needs {key!r} (entries are {{mechanism, from, to, alpha}})"
             )
     m = e["mechanism"]
-    if isinstance(m, bool) or m not in VARIANTS:
+    if isinstance(m, bool) or not isinstance(m, int) or m not in VARIANTS:
         raise NetworkError(f"{where}.mechanism must be 1, 2, 3 or 4, got {m!r}")
     for key in ("from", "to"):
         if e[key] not in legs:

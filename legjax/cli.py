@@ -17,6 +17,7 @@ import warnings
 from pathlib import Path
 
 EXIT_BAD_INPUT = 2
+EULER_RATE = 1.4e9  # leg-steps/s of the Euler engine on 2 CPU cores (docs/performance.md)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -437,8 +438,14 @@ def _dry_run(cfg, out: Path) -> int:
           f"{est.n_chunks:,} chunks of {est.chunk_size:,}")  # fmt: skip
     print(f"disk: cube {_size(est.cube)} + chunk files {_size(est.chunks)} (removed once the "
           f"cube is written) = {_size(need)}; free {_size(free)}: {fits}")  # fmt: skip
-    print(f"memory: peak about {_size(est.memory)} (run.max_memory {_size(cfg.max_memory)} "
-          "sizes the chunks)")  # fmt: skip
+    print(f"memory: peak about {_size(est.memory)} (run.max_memory "
+          f"{cfg.max_memory / 2**20:.0f} MiB sizes the chunks)")  # fmt: skip
+    if cfg.method == "euler":
+        legs = 2 if cfg.network is None else len(cfg.network.legs)
+        work = est.runs * legs * (cfg.n_transient + cfg.n_window)
+        print(f"time: {work:.3g} leg-steps, about {_duration(work / EULER_RATE)} at "
+              f"{EULER_RATE:.1e} leg-steps/s (2 CPU cores, docs/performance.md; the sweep "
+              "logs its own estimate after its first chunk)")  # fmt: skip
     print("dry run: nothing was written")
     return 0
 

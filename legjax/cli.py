@@ -446,6 +446,10 @@ def _dry_run(cfg, out: Path) -> int:
         print(f"time: {work:.3g} leg-steps, about {_duration(work / EULER_RATE)} at "
               f"{EULER_RATE:.1e} leg-steps/s (2 CPU cores, docs/performance.md; the sweep "
               "logs its own estimate after its first chunk)")  # fmt: skip
+    if out.exists():
+        same = _identity(out) == ("sweep", cfg.method, cfg.hash())
+        print(f"output: {out} " + ("holds this sweep already: it is up to date" if same else
+              "holds something else: the sweep would be refused without --overwrite"))  # fmt: skip
     print("dry run: nothing was written")
     return 0
 

@@ -196,3 +196,31 @@ def test_fuzz_ran_every_case():
         f"fuzz cases run: {len(CASES)} ({CASES.count(0)} valid estimates, {CASES.count(2)} refused)"
     )
     assert len(CASES) >= MAX_EXAMPLES // 2
+
+
+KNOWN = [  # crashes of the validation before issue 12 (traceback, exit 1), each now one line
+    (PAIR, ["reduce.bin_width=1e-12"], "reduce.bin_width"),  # MemoryError, left a manifest
+    (PAIR, ['integrate.method="exact"', "integrate.dt=1e-320"], "integrate.dt"),  # Overflow
+    (NETWORK, ["sweep.ic={num=2, seed=100000000000000000000}"], "sweep.ic.seed"),  # at write
+    (NETWORK, ["network.couplings=[{mechanism=[1], from='c', to='b', alpha=1.0}]"],
+     "mechanism"),  # unhashable list
+    (PAIR, ["sweep.vbar={start=0.5, stop=1.0, num=1000000000}"], "sweep.vbar.num"),  # 8 GB
+]  # fmt: skip
+
+
+def test_known_crashes_are_one_line(tmp_path, capsys):
+    """Each input that crashed the validation before (found reading the code and by this
+    file's fuzzing) is now refused in one line naming the key, exit 2; and a config that
+    is not UTF-8 (UnicodeDecodeError before) names the file."""
+    for i, (base, sets, key) in enumerate(KNOWN):
+        path = tmp_path / f"k{i}.toml"
+        path.write_text(tomli_w.dumps(base))
+        argv = ["sweep", str(path), "-o", str(tmp_path / "x.nc"), "--dry-run"]
+        assert cli.main(argv + [a for s in sets for a in ("--set", s)]) == 2, sets
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and key in err, (sets, err)
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(b"[model]\niaep = 1.0 # \xff\n")
+    assert cli.main(["sweep", str(path), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not UTF-8" in err and "latin1.toml" in err

@@ -75,13 +75,14 @@ def history_line(argv: list[str] | None = None) -> str:
     return f"{now}: {shlex.join([prog, *argv[1:]])} (legjax {__version__})"
 
 
-def _var_attrs(name: str, var: xr.Variable) -> dict:
+def variable_attrs(name: str, dtype: np.dtype, attrs: dict) -> dict:
+    """``attrs`` of the variable ``name`` with its CF ``long_name`` and ``units`` added."""
     units, long_name = _META.get(name, ("1", name.replace("_", " ")))
-    attrs = dict(var.attrs)
+    attrs = dict(attrs)
     attrs.setdefault("long_name", long_name)
-    if var.dtype == bool:  # stored as int8 by xarray: a two-valued flag (CF 3.5)
+    if dtype.kind == "b":  # stored as int8 by xarray: a two-valued flag (CF 3.5)
         attrs.update(flag_values=np.array([0, 1], np.int8), flag_meanings="false true")
-    if "flag_values" in attrs or var.dtype.kind in "OUS":
+    if "flag_values" in attrs or dtype.kind in "OUS":
         return attrs  # flags and strings carry no units (CF 3.1, 3.5)
     if units is not None:
         attrs.setdefault("units", units)
@@ -101,7 +102,7 @@ def annotate(ds: xr.Dataset, argv: list[str] | None = None) -> xr.Dataset:
     bounds = _bounds(out)
     for name, var in out.variables.items():
         if name not in bounds:
-            var.attrs = _var_attrs(str(name), var)
+            var.attrs = variable_attrs(str(name), var.dtype, var.attrs)
     for name in bounds:  # CF 7.1: bounds are part of their parent's metadata, need none
         out.variables[name].attrs = {}
     old = out.attrs.get("history")

@@ -385,8 +385,9 @@ def _sweep(args) -> int:
         try:
             with _sigint_at_safe_points() as check:
                 timed = _timed(progress, store, t0, check)
-                _, counts = write_sweep(cfg, out, store, progress=timed, check=check,
-                                          argv=args.command_line)
+                _, counts = write_sweep(
+                    cfg, out, store, progress=timed, check=check, argv=args.command_line
+                )
         finally:
             if bar is not None:
                 bar.close()

@@ -344,9 +344,7 @@ def write_store_cube(
     skeleton = cf.annotate(skeleton, argv)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        skeleton.to_netcdf(
-            tmp, engine=ENGINE, invalid_netcdf=False, encoding=cf.encoding(skeleton)
-        )
+        skeleton.to_netcdf(tmp, engine=ENGINE, invalid_netcdf=False, encoding=cf.encoding(skeleton))
         with h5netcdf.File(tmp, "a") as f:
             counts = _fill(f, cfg, lay, store, check or (lambda: None))
     return path, counts

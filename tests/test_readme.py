@@ -14,7 +14,8 @@ How each command is run:
   the README would hold a command nobody checks.
 
 The reductions keep a multistable network slice on the grid (vbar 0.64 and 0.82 with 8 ICs
-and 3 alphas), so the multi-alpha report that crashed with int(NaN) is exercised.
+and 3 alphas), so the multi-alpha report that crashed with int(NaN) is exercised, and the
+speeds the README selects with ``legjax plot --vbar`` (0.5, 0.9).
 """
 
 import re
@@ -27,7 +28,7 @@ import pytest
 from legjax import cli
 
 ROOT = Path(__file__).parent.parent
-SWEEP = ["sweep.vbar=[0.64, 0.82]", "sweep.ic.num=8", "integrate.transient=10.0",
+SWEEP = ["sweep.vbar=[0.5, 0.64, 0.82, 0.9]", "sweep.ic.num=8", "integrate.transient=10.0",
          "integrate.window=20.0"]  # fmt: skip
 REDUCE = {
     "sweep": SWEEP,

@@ -88,16 +88,16 @@ def test_theory_and_sweep_never_replace_each_other(tmp_path, capsys):
     assert legjax.open_cube(out).attrs["method"] == "theory"
 
 
-def test_method_and_config_changes_are_refused(tmp_path, capsys, caplog):
+def test_method_and_config_changes_are_refused(tmp_path, capsys):
     """Bug class: an output of another method or config called up to date, or replaced.
     An exact sweep over an Euler cube of the same grid, and a changed config, are refused.
-    (Also: after its first chunk a sweep logs the time the other runs should take.)"""
+    (Also: after its first chunk a sweep logs, at INFO on stderr, the time the other runs
+    should take; -q would silence it.)"""
     q, out = _cfg(tmp_path), tmp_path / "q.nc"
-    with caplog.at_level("INFO", logger="legjax"):
-        assert cli.main(["sweep", str(q), "-o", str(out), "-q"]) == 0
-    assert "first chunk: 4 runs" in caplog.text and "for the other 8 runs" in caplog.text
+    assert cli.main(["sweep", str(q), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "first chunk: 4 runs" in err and "for the other 8 runs" in err
     before = _digest(out)
-    capsys.readouterr()
     exact = _cfg(tmp_path, SWEEP.replace("[integrate]", '[integrate]\nmethod = "exact"'), "e.toml")
     assert cli.main(["sweep", str(exact), "-o", str(out), "-q"]) == 2
     _refused(capsys)

@@ -120,7 +120,7 @@ V3 = [0.33, 0.61, 0.87]
     "mech, alpha, vbar",
     [(1, -0.6, V3), (2, 0.25, V3), (3, 0.5, V3), (3, 1.5, V3), (3, 2.5, [0.61])],
 )
-def test_pair_equals_exact_pair_engine(mech, alpha, vbar):
+def test_pair_equals_exact_pair_engine(mech, alpha, vbar, x64):
     """Catches a network engine that is not ``docs/exact-spec.md`` on a one-way pair: per-cycle
     onset counts and first-onset times against ``exact.one_cycle`` iterated (to 1e-12), and
     cycles / undefined / onsets / chatter / phases of whole runs against ``exact.run_chunks``.

@@ -72,7 +72,7 @@ def test_panels_b_c_pieces_and_colors(m1):
     assert len(xs) == 9 and conv_s.all()  # "a total of nine pieces for Sigma_r^*" (sect. 3)
 
 
-def test_panel_d_curve_breaks_at_jumps():
+def test_panel_d_curve_breaks_at_jumps(x64):
     """Panel D's curve is phi*(x), checked on the exact event engine (independent code: 300
     cycles of ``exact.one_cycle`` from each plotted x, then the next cycle's onset time / T1),
     at every plotted x more than 1e-3 from a breakpoint; and it breaks (NaN) at the jumps."""

@@ -96,6 +96,7 @@ def test_eqs_6_7_12_13_sender_path_and_pep_schedules():
     assert float(s3[0].te) == pytest.approx(Tp) and s3[-1].slope > 0
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_sect3_equivalence_classes_partition_ipep_to_iaep():
     """Sect. 3 prints 'initial positions IAEP <= x <= IPEP'; the five classes partition
     [IPEP, IAEP] (also with a shifted geometry). Checked against the exact event engine (an

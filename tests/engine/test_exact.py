@@ -185,6 +185,7 @@ def test_m2_above_the_aep_chatters_and_is_pinned():
     assert not bool(c.prot) and float(c.x) == pytest.approx(-1.0 + 0.1, abs=1e-12)
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_m2_chatter_is_reported_in_counted_cycles():
     """A sweep at alpha2 = 2.5 terminates, and every run that chatters in a counted cycle has
     status chatter: against the runs predicted from the geometry (k_lo = 0) and against a
@@ -228,6 +229,7 @@ def test_m2_chatter_is_reported_in_counted_cycles():
     assert 0 < got.sum() < got.size  # both outcomes occur
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 @pytest.mark.parametrize("max_events", [8, 64])
 def test_zeno_switching_stops_at_max_events(max_events):
     """M3 with alpha3 = 2.5: the rising PEP crosses the IAEP inside the cycle, so L2 switches

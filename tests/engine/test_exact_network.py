@@ -196,6 +196,7 @@ def test_uncoupled_period_is_closed_form():
 # ---- Euler converges at first order ---------------------------------------------------------
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_euler_converges_at_first_order_on_the_hexapod():
     """Catches an exact engine that is not the dt -> 0 limit of ``model.step`` (a wrong round
     order, a wrong mechanism piece): the median (over runs) of the largest onset-time error
@@ -305,6 +306,7 @@ def test_symmetric_in_phase_state_switches_together():
         np.testing.assert_array_equal(tr.time[0::2], tr.time[1::2])
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_no_crossing_when_the_pep_falls_faster_than_the_leg():
     """Catches a negative or infinite root taken as an event: with alpha3 = -2.5 (< -D) B's
     PEP falls faster than B retracts while A stands (closing speed u_r (1 + alpha3 / D) < 0),

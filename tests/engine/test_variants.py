@@ -84,6 +84,7 @@ def test_m3_velocity_gain_is_linear_in_speed_and_equals_m3_at_vbar_ref():
     assert not np.allclose(a["phase"].sel(vbar=1.0).values, b["phase"].sel(vbar=1.0).values)
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_m4_aep_channel_formula():
     """AEP_i = IAEP + alpha M4(x_j), M4 = (x_j - IAEP) / D while j retracts, 0 while it
     protracts; the PEP is untouched by M4."""
@@ -96,6 +97,7 @@ def test_m4_aep_channel_formula():
         assert float(model.pep(s, p1)[1]) == pytest.approx(-1.0)
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_m4_targeting_ends_swing_at_the_standing_senders_position():
     """With alpha4 = D the receiver's swing ends (switch to retraction) as soon as it reaches
     the position of the sender while the sender stands (retracts): never more than one

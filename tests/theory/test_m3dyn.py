@@ -131,6 +131,7 @@ def _engine_period(xs, prot, p_max, tol=1e-9):
     return 0
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_periodic_orbit_found_and_repeats():
     """(0.1, 0.5), region III: an attracting cycle of L1 cycles with more onsets of L2 than
     cycles. Period and onsets are derived from the JAX exact engine (independent code: 600
@@ -232,6 +233,7 @@ def test_alpha3_sweep_crossings():
 # ---- the "no chaos" verdict on many points ------------------------------------------------
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_no_chaos_on_200_points_of_regions_two_and_three():
     """docs/m3.md's verdict (no chaos: every orbit ends on an attracting periodic orbit, every
     exponent < 0) on 200 seeded random points of regions II/III (vbar in [0.02, 0.98],

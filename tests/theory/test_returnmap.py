@@ -349,6 +349,7 @@ def test_density_matches_histogram_of_phi_star(case, v, u, start):
     assert w1 < 2 * bw
 
 
+@pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly
 def test_negative_multiplier_fixed_point_is_a_limit_not_a_two_cycle():
     """M1 + M2 at (0.9; -0.5, 0.25): most retraction starts converge to x = 0.8 with
     multiplier -0.9, always with the onset at L1's switch (phase v/(v+1)): one atom.

@@ -18,12 +18,15 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import copy
+import dataclasses
 import datetime
+import math
 import multiprocessing
 import os
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +34,7 @@ import numpy as np
 
 from legjax import config as _config
 from legjax.config import ConfigError
+from legjax.theory.cycle import _SAFETY, Fl, Undecided, _root
 
 STARTS = ("retraction", "protraction")
 STATUS = ("finite", "limit", "periodic", "none", "chatter")  # later = reported over earlier
@@ -137,13 +141,49 @@ def classify(mechanism, vbar, alpha, *, nx=2001, n_max=60, band=0.05, **geom) ->
     ``STATUS``: the latest that occurs), ``period`` (largest period of a periodic piece, 0 if
     none), ``multiple_stepping`` (some piece of Sigma_r or Sigma_p has >= 2 onsets of L2 in a
     cycle without chatter), ``compression`` (fraction of the start positions of both families
-    whose phi* lies within ``band`` of vbar/(vbar+1)).
+    whose phi* lies within ``band`` of vbar/(vbar+1)), ``exact_fallback`` (the cell was
+    recomputed in rationals).
+
+    Float inputs give the answer of exact arithmetic on the same (dyadic) floats: the cell is
+    computed in guarded floats (``cycle.Fl``), and recomputed with ``Fraction(float)`` inputs,
+    geometry keywords included, when any comparison is too close to call (``docs/chart.md``).
+    ``Fraction`` inputs compute exactly (float geometry keywords then read as decimals).
     """
+    kw = dict(nx=nx, n_max=n_max, band=band)
+    if isinstance(vbar, Fraction) or isinstance(alpha, Fraction):
+        return {**_classify(mechanism, vbar, alpha, **kw, **geom), "exact_fallback": False}
+    try:
+        g = {k: Fl(float(v)) for k, v in geom.items()}
+        r = _classify(mechanism, Fl(float(vbar)), Fl(float(alpha)), **kw, **g)
+        return {**r, "exact_fallback": False}
+    except Undecided:
+        g = {k: Fraction(float(v)) for k, v in geom.items()}
+        r = _classify(mechanism, Fraction(float(vbar)), Fraction(float(alpha)), **kw, **g)
+        return {**r, "exact_fallback": True}
+
+
+def _exact_breakpoints(pm, x: np.ndarray):
+    """``pm`` with every guarded breakpoint that lies within its error bound of a start
+    position replaced by its exact value rounded to float, which is how an exact map's
+    ``PiecewiseMap.index`` reads it (the exact root of the form that ended the piece before)."""
+    pieces = list(pm.pieces)
+    for i, p in enumerate(pieces):
+        lo = p.lo
+        if type(lo) is Fl and lo.e > 0:
+            m = _SAFETY * lo.e + 2 * math.ulp(lo.v)
+            if np.any(np.abs(x - lo.v) <= m):
+                pieces[i] = dataclasses.replace(p, lo=Fl(float(_root(p.lo_form))))
+    return type(pm)(tuple(pieces), pm.geometry, pm.start, pm.n)
+
+
+def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
+    """``classify`` in the arithmetic of its inputs (float, Fraction or Fl)."""
     from legjax import theory
 
-    x = np.linspace(geom.get("ipep", -1.0), geom.get("iaep", 1.0), nx)[1:-1]  # open interval
+    x = np.linspace(float(geom.get("ipep", -1.0)), float(geom.get("iaep", 1.0)), nx)[1:-1]
     sig, first, asym_pieces, iters, status, period, multi, comp = [], [], [], [], 0, 0, False, []
-    target = vbar / (vbar + 1)
+    v = Fraction(float(vbar)) if type(vbar) is Fl else Fraction(vbar)
+    target = float(v / (v + 1))  # the float an exact target is compared as
     for start in STARTS:
         fr = theory.first_return(mechanism, vbar, alpha, start, **geom)
         sig.append(signature(fr))
@@ -151,6 +191,7 @@ def classify(mechanism, vbar, alpha, *, nx=2001, n_max=60, band=0.05, **geom) ->
         multi |= any(p.onsets >= 2 and not p.chatter for p in fr.pieces)
         a = theory.asymptotic(mechanism, vbar, alpha, start, n_max=n_max, **geom)
         asym_pieces.append(len(a.pieces))
+        a = _exact_breakpoints(a, x)
         it = a.iterations(x)
         iters.append(-1 if np.any(it < 0) else int(it.max()))
         for p in a.pieces:

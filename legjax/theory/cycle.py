@@ -19,10 +19,160 @@ JAX engine (``legjax.engine.exact``), which implements the same spec without sha
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from fractions import Fraction
 from typing import NamedTuple
 
-Num = float | Fraction
+_U = 2.0**-53  # unit roundoff of float64 (round to nearest)
+_SAFETY = 4.0  # a comparison is decided only when the gap exceeds this many error bounds
+
+
+class Undecided(ArithmeticError):
+    """A guarded comparison whose two sides lie within their rounding-error bounds: only the
+    exact computation (``Fraction`` of the same float inputs) can decide it."""
+
+
+class Fl:
+    """A float64 value ``v`` with a bound ``e`` on its distance to the exact value of the same
+    computation done in rationals from the same (dyadic) float inputs.
+
+    Arithmetic propagates the bound (first-order running error analysis, each rounding adding
+    ``u |result|``); comparisons decide only when the gap exceeds ``_SAFETY`` times the summed
+    bounds (the slack absorbs second-order terms and the rounding of the bounds themselves),
+    return the exact answer when both bounds are 0, and raise ``Undecided`` otherwise. So every
+    branch a computation in ``Fl`` takes is the branch the exact computation takes.
+    """
+
+    __slots__ = ("v", "e")
+
+    def __init__(self, v: float, e: float = 0.0):
+        self.v, self.e = v, e
+
+    def __add__(self, o):
+        if type(o) is Fl:
+            if self.e == 0.0 and o.e == 0.0:
+                return _two_sum(self.v, o.v)
+            z = self.v + o.v
+            return Fl(z, self.e + o.e + _U * abs(z))
+        z = self.v + o
+        return Fl(z, self.e + _U * abs(z))
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        if type(o) is Fl:
+            if self.e == 0.0 and o.e == 0.0:
+                return _two_sum(self.v, -o.v)
+            z = self.v - o.v
+            return Fl(z, self.e + o.e + _U * abs(z))
+        z = self.v - o
+        return Fl(z, self.e + _U * abs(z))
+
+    def __rsub__(self, o):
+        z = o - self.v
+        return Fl(z, self.e + _U * abs(z))
+
+    def __neg__(self):
+        return Fl(-self.v, self.e)
+
+    def __abs__(self):
+        return Fl(abs(self.v), self.e)
+
+    def __mul__(self, o):
+        if type(o) is Fl:
+            z = self.v * o.v
+            e = abs(self.v) * o.e + abs(o.v) * self.e + self.e * o.e + _U * abs(z)
+            return Fl(z, e)
+        z = self.v * o
+        return Fl(z, abs(o) * self.e + _U * abs(z))
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o):
+        o = o if type(o) is Fl else Fl(float(o))
+        if not abs(o.v) > _SAFETY * o.e:
+            raise Undecided("division by a value within its error bound of 0")
+        z = self.v / o.v
+        return Fl(z, (self.e + abs(z) * o.e) / (abs(o.v) - o.e) + _U * abs(z))
+
+    def __rtruediv__(self, o):
+        return Fl(float(o)) / self
+
+    def _sign(self, o) -> int:
+        """Exact sign of (self - o)."""
+        if type(o) is Fl:
+            d, e = self.v - o.v, self.e + o.e
+        else:
+            d, e = self.v - o, self.e  # fl(v - o) has the sign of v - o
+        if e == 0.0 or abs(d) > _SAFETY * e:
+            return (d > 0) - (d < 0)
+        raise Undecided(f"{self!r} vs {o!r}")
+
+    def __lt__(self, o):
+        return self._sign(o) < 0
+
+    def __le__(self, o):
+        return self._sign(o) <= 0
+
+    def __gt__(self, o):
+        return self._sign(o) > 0
+
+    def __ge__(self, o):
+        return self._sign(o) >= 0
+
+    def __eq__(self, o):
+        if not isinstance(o, Fl | int | float):
+            return NotImplemented
+        return self._sign(o) == 0
+
+    def __ne__(self, o):
+        if not isinstance(o, Fl | int | float):
+            return NotImplemented
+        return self._sign(o) != 0
+
+    def __hash__(self):
+        return hash((self.v, self.e))
+
+    def __float__(self):
+        return self.v
+
+    def __repr__(self):
+        return f"Fl({self.v!r}, {self.e:.3g})"
+
+
+def _two_sum(a: float, b: float) -> Fl:
+    """a + b of two exact values with its exact rounding error (Knuth's TwoSum), so sums of
+    inputs that floats represent exactly (IPEP + alpha1, ...) keep a bound of 0."""
+    z = a + b
+    bb = z - a
+    return Fl(z, abs((a - (z - bb)) + (b - bb)))
+
+
+def _root(form) -> Fraction:
+    """Exact root of a recorded form (ordinal, a, b, thunk of the exact form in x0); the
+    initial bound's form is the constant (hi, 0), read as its value."""
+    he = form[3]()
+    if form[1] is None:
+        return Fraction(he.a.v)
+    return -he.a / he.b
+
+
+def _fl(q: Fraction) -> Fl:
+    """An exact rational as a guarded float (bound: its rounding, 0 when it is a float)."""
+    v = float(q)
+    return Fl(v, float(abs(Fraction(v) - q)) * (1 + 4 * _U))
+
+
+def fmax(x: Fl, y: Fl) -> Fl:
+    """An enclosure of max(x, y) that decides nothing (max of the values, max of the bounds)."""
+    return Fl(max(x.v, y.v), max(x.e, y.e))
+
+
+def fmin(x: Fl, y: Fl) -> Fl:
+    return Fl(min(x.v, y.v), max(x.e, y.e))
+
+
+Num = float | Fraction | Fl
 
 
 class Aff(NamedTuple):
@@ -113,26 +263,33 @@ class Geometry:
         a1, a2, a3 = self.a
         k = a3 * self.ur / self.D
         tw = self.Tp + self.c * self.iaep / self.ur
+        ramp = k * (tw - self.Tp)  # M3's ramp at the end of M2's window
+        # (ts, te, offset, ramp at ts, slope): PEP = IPEP + offset + ramp. M3's ramp is
+        # continuous, so the PEP jumps between two segments exactly where the offsets differ;
+        # deciding that on the offsets (inputs), not on two roundings of one ramp value,
+        # keeps a zero-height jump from opening at the end of an empty M2 window
         raw = [
-            (self.Tp * 0, self.Tp, self.ipep + a1, k * 0),
-            (self.Tp, tw, self.ipep + a2, k),
-            (tw, self.T1, self.ipep + a3 * (tw - self.Tp) * self.ur / self.D, k),
+            (self.Tp * 0, self.Tp, a1, k * 0, k * 0),
+            (self.Tp, tw, a2, k * 0, k),
+            (tw, self.T1, a2 * 0, ramp, k),
         ]
         out: list[Segment] = []
-        n = 0
-        for ts, te, p0, slope in raw:
+        n, off_prev = 0, None
+        for ts, te, off, r0, slope in raw:
             if not te > ts:
                 continue
+            p0 = self.ipep + off + r0
             if not out:
                 n += 1
                 out.append(Segment(ts, te, p0, slope, f"s{n}", None))
+                off_prev = off
                 continue
             prev = out[-1]
-            end = prev.p0 + prev.slope * (prev.te - prev.ts)
             jump = None
-            if p0 != end:
+            if off != off_prev:
                 n += 1
                 jump = f"s{n}"
+            off_prev = off
             if jump is None and slope == prev.slope:
                 out.append(Segment(ts, te, p0, slope, prev.line, None))
                 continue
@@ -148,12 +305,35 @@ class Oracle:
     Ties at ``x*`` itself are broken by the sign of the slope (the right limit), so a probe at
     a breakpoint sees the piece to its right. For floats, values within ``tol`` relative of
     zero count as ties (a breakpoint computed by one root may be off by an ulp in another).
+
+    Guarded floats (``Fl``, ``tol`` unused) decide exactly or raise ``Undecided``. A probe at
+    a breakpoint found by the previous probe meets the form that defined it, whose value there
+    is exactly 0 but only known to its error bound: ``tie`` = (ordinal of that comparison, its
+    coefficients), recorded in ``hi_form``, names it. The comparisons before it are the same
+    ones (their decisions did not change up to the breakpoint), so the same ordinal and the
+    same float coefficients are the same form, decided by its slope as the exact probe does.
     """
 
-    def __init__(self, x: Num, lo: Num, hi: Num, tol: float):
+    def __init__(self, x: Num, lo: Num, hi: Num, tol: float, tie=None):
         self.x, self.lo, self.hi, self.tol = x, lo, hi, tol
+        self.guarded = type(x) is Fl
+        self.tie, self.hi_form, self.n = tie, None, 0
+        self.trace: list[int] = []  # guarded: every sign returned, in order (for replays)
+        # guarded: exact_form(prefix) -> the exact form (in x0) of the comparison that follows
+        # the signs ``prefix`` of the current cycle (set per cycle by the caller); n0: where
+        # the current cycle starts in ``trace``
+        self.exact_form: Callable[[tuple[int, ...]], Aff] | None = None
+        self.n0 = 0
+        self._x_exact = None
+        # guarded: the roots (hi_form tuples) within the bounds of the nearest one; the
+        # initial bound is a float input, its exact form the constant hi
+        self.contest = [(0, None, None, lambda: Aff(hi, hi * 0))] if self.guarded else []
 
     def sign(self, h: Aff) -> int:
+        if self.guarded:
+            sg = self._decide(h)
+            self.trace.append(sg)
+            return sg
         v = h.a + h.b * self.x
         if h.b != 0:
             r = -h.a / h.b
@@ -165,6 +345,77 @@ class Oracle:
         if v != 0 and abs(v) > self.tol * scale:
             return 1 if v > 0 else -1
         return (h.b > 0) - (h.b < 0)
+
+    # ---- guarded floats ----------------------------------------------------------------
+
+    def _decide(self, h: Aff) -> int:
+        self.n += 1
+        if self.tie is not None and self.tie[:3] == (self.n, h.a.v, h.b.v):
+            self.lo = fmax(self.lo, self.x)  # its root is x* itself
+            return 1 if h.b > 0 else -1
+        try:
+            return self._float_decide(h)
+        except Undecided:
+            # too close to call: the same comparison, its chain redone in rationals
+            he = self.exact_form(tuple(self.trace[self.n0 :]))
+            return self._exact_decide(h, he)
+
+    def _float_decide(self, h: Aff) -> int:
+        r = -h.a / h.b if h.b != 0 else None
+        below = r is not None and r <= self.x
+        v = h.a + h.b * self.x
+        sg = (1 if v > 0 else -1) if v != 0 else (h.b > 0) - (h.b < 0)
+        if below:
+            self.lo = fmax(self.lo, r)
+        elif r is not None:
+            gap, slack = r.v - self.hi.v, _SAFETY * (r.e + self.hi.e)
+            if gap < -slack:  # clearly the nearest root so far
+                self.hi, self.hi_form = r, (self.n, h.a.v, h.b.v, self._lazy())
+                self.contest = [self.hi_form]
+            elif gap <= slack:
+                # as near as the nearest within the bounds (often the same breakpoint met
+                # again): which one ends the piece is settled exactly, once, by ``settle``
+                self.hi = fmin(self.hi, r)
+                self.contest.append((self.n, h.a.v, h.b.v, self._lazy()))
+        return sg
+
+    def _lazy(self):
+        prefix, f, cache = tuple(self.trace[self.n0 :]), self.exact_form, []
+
+        def exact() -> Aff:
+            if not cache:
+                cache.append(f(prefix))
+            return cache[0]
+
+        return exact
+
+    def settle(self) -> None:
+        """Decide exactly which of several roots within each other's bounds is the nearest
+        (the end of the piece and the probe point of the next one)."""
+        if len(self.contest) > 1:
+            best = min(self.contest, key=_root)
+            self.hi, self.hi_form, self.contest = _fl(_root(best)), best, [best]
+
+    def _exact_decide(self, h: Aff, he: Aff) -> int:
+        x = self.x_exact()
+        if he.b != 0:
+            r = -he.a / he.b
+            if r <= x:
+                self.lo = fmax(self.lo, _fl(r))
+            else:
+                self.settle()
+                if r < _root(self.contest[0]):
+                    self.hi, self.hi_form = _fl(r), (self.n, h.a.v, h.b.v, lambda: he)
+                    self.contest = [self.hi_form]
+        v = he.a + he.b * x
+        return (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+
+    def x_exact(self):
+        """The exact probe point: the float itself at the first probe, else the exact root
+        of the form that ended the previous piece."""
+        if self._x_exact is None:
+            self._x_exact = Fraction(self.x.v) if self.tie is None else _root(self.tie)
+        return self._x_exact
 
     def lt(self, f: Aff, g: Aff) -> bool:
         return self.sign(f - g) < 0

@@ -30,7 +30,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from legjax.theory.cycle import Aff, Geometry, Num, Oracle, one_cycle
+from legjax.theory.cycle import _SAFETY, Aff, Fl, Geometry, Num, Oracle, fmax, one_cycle
 
 STARTS = ("retraction", "protraction")
 MICRO = 1e-12  # float pieces narrower than this are rounding artefacts (see _walk)
@@ -56,6 +56,10 @@ def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> G
         # exact mode: every number rational, floats read as the decimals they print as
         nums = {k: _rational(v) for k, v in nums.items()}
         alphas = tuple(_rational(v) for v in alphas)
+    elif any(type(v) is Fl for v in (vbar, *alphas)):
+        # guarded floats: every branch decided as in exact arithmetic or Undecided
+        nums = {k: v if type(v) is Fl else Fl(float(v)) for k, v in nums.items()}
+        alphas = tuple(v if type(v) is Fl else Fl(float(v)) for v in alphas)
     else:
         nums = {k: float(v) for k, v in nums.items()}
         alphas = tuple(float(v) for v in alphas)
@@ -103,6 +107,8 @@ class Piece:
     q: int
     cycles: int
     phase_l: int = -1
+    # guarded floats: the recorded form whose exact root is ``lo`` (None: lo is exact)
+    lo_form: tuple | None = dataclasses.field(default=None, compare=False, repr=False)
 
     @property
     def phase_defined(self) -> bool:
@@ -111,31 +117,152 @@ class Piece:
         return self.status in ("finite", "limit") and self.onsets == 1 and not self.chatter
 
 
-def _delta(s1, s0, lo, hi) -> float:
-    """max over [lo, hi] of |state1(x) - state0(x)|; inf if the colors differ."""
+def _delta(s1, s0, lo, hi) -> float | Fl:
+    """max over [lo, hi] of |state1(x) - state0(x)|; inf if the colors differ. Guarded
+    floats: an enclosure of it (``fmax`` decides nothing)."""
     if s1[1] != s0[1]:
         return math.inf
     d = s1[0] - s0[0]
+    if type(lo) is Fl:
+        return fmax(abs(d.at(lo)), abs(d.at(hi)))
     return float(max(abs(d.at(lo)), abs(d.at(hi))))
 
 
-def _probe(g, segs, x, lo, hi, prot, n, detect, max_events) -> Piece:
-    exact = isinstance(g.vbar, Fraction)
-    orc = Oracle(x, lo, hi, 0.0 if exact else 64 * np.finfo(float).eps)
+def _exact_semantics(g: Geometry) -> bool:
+    """Fraction (exact) or Fl (guarded: decides as exact or raises ``Undecided``)."""
+    return isinstance(g.vbar, Fraction) or type(g.vbar) is Fl
+
+
+class _Shadow:
+    """Exact one-cycle maps of a guarded walk, for its zero tests.
+
+    Whether Sigma^(l+1) = Sigma^l on a piece is a zero test that rounding errors can never
+    decide. Given the decisions taken in a cycle (all exact, or ``Undecided``), the cycle is
+    an affine map y -> s y + t of L2's state, its coefficients rational functions of the
+    geometry alone: replaying those decisions once in rationals (``_Replay``) gives them
+    exactly, and composing them gives the exact state after every cycle as an affine form in
+    x0. Maps are cached by decision path, so a walk pays for each path once.
+    """
+
+    def __init__(self, g: Geometry, max_events: int):
+        self.g = dataclasses.replace(
+            g, **{f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "c", "vp")},
+            a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
+        self.segs, self.max_events, self.maps, self.forms = self.g.segments(), max_events, {}, {}
+
+    def cycle(self, prot: bool, signs: tuple[int, ...]):
+        """(state map, color, onset-time map or None) of one cycle, affine in the start y."""
+        key = (prot, signs)
+        if key not in self.maps:
+            y = Aff(Fraction(0), Fraction(1))
+            out = one_cycle(self.g, self.segs, y, prot, _Replay(signs), self.max_events)
+            t = out.onsets[0].t if len(out.onsets) == 1 else None
+            self.maps[key] = (out.x, out.prot, t)
+        return self.maps[key]
+
+    def form(self, state: Aff, prot: bool, prefix: tuple[int, ...]) -> Aff:
+        """The exact form (affine in x0) of the comparison that follows the decisions
+        ``prefix`` in a cycle started from the exact state ``state`` with color ``prot``."""
+        key = (prot, prefix)
+        if key not in self.forms:
+            y = Aff(Fraction(0), Fraction(1))
+            try:
+                one_cycle(self.g, self.segs, y, prot, _Replay(prefix, stop=True), self.max_events)
+            except _Found as f:
+                self.forms[key] = f.h
+            else:
+                raise AssertionError("the replayed cycle made fewer comparisons than recorded")
+        return _compose(self.forms[key], state)
+
+
+@functools.lru_cache(maxsize=8)
+def _shadow(g: Geometry, max_events: int) -> _Shadow:
+    """One ``_Shadow`` per guarded geometry, shared by its walks (both starts, Sigma, Sigma*)."""
+    return _Shadow(g, max_events)
+
+
+class _Found(Exception):  # noqa: N818  (not an error: the form a replay stops at)
+    def __init__(self, h: Aff):
+        self.h = h
+
+
+class _Replay:
+    """An oracle that returns recorded signs (``Oracle.trace``) in order; ``stop``: at the
+    first comparison past them, raise ``_Found`` with its form (f - g, affine in y)."""
+
+    def __init__(self, signs, stop: bool = False):
+        self.it, self.stop = iter(signs), stop
+
+    def _next(self, f, g) -> int:
+        sg = next(self.it, None)
+        if sg is None:
+            if self.stop:
+                raise _Found(f - g)
+            raise AssertionError("the replayed cycle made more comparisons than recorded")
+        return sg
+
+    def lt(self, f, g) -> bool:
+        return self._next(f, g) < 0
+
+    def le(self, f, g) -> bool:
+        return self._next(f, g) <= 0
+
+
+def _compose(m: Aff, s: Aff) -> Aff:
+    """m(s(x0)) for m affine in the state and s the state, affine in x0."""
+    return Aff(m.a + m.b * s.a, m.b * s.b)
+
+
+def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=None):
+    """The piece to the right of ``x`` and the form that ends it (``Oracle.hi_form``).
+    shadow: the guarded walk's ``_Shadow`` (exact zero tests), None otherwise."""
+    exact = _exact_semantics(g)
+    orc = Oracle(x, lo, hi, 0.0 if exact else 64 * np.finfo(float).eps, tie)
     states = [(Aff(x * 0, x * 0 + 1), prot)]
+    keys: list[tuple] = []  # guarded: each cycle's (start color, decisions)
+    ex = [Aff(Fraction(0), Fraction(1))]  # guarded: exact states, affine in x0, on demand
+
+    def exact_state(k: int) -> Aff:
+        while len(ex) <= k:
+            ex.append(_compose(shadow.cycle(*keys[len(ex) - 1])[0], ex[-1]))
+        return ex[k]
+
+    def exact_time(k: int) -> Aff:
+        return _compose(shadow.cycle(*keys[k])[2], exact_state(k))
+
+    def zero(d) -> bool:
+        """A guarded delta (enclosure) may be 0: only the exact states can tell."""
+        return d != math.inf and not d.v > _SAFETY * d.e
+
     seqs: list[tuple[str, ...]] = []
     onsets_hist: list[int] = []
     times: list[Aff | None] = []
     status, n_it, q, out = "none", -1, 0, None
     prev_delta = math.inf
+
+    def back(p: int, d=None) -> bool:
+        """The new state equals the one p cycles back, exactly (float: to TOL)."""
+        d = _delta(new, states[-p], orc.lo, orc.hi) if d is None else d
+        if shadow is not None:
+            k = len(states)  # the new state is the state after k cycles
+            return zero(d) and exact_state(k) == exact_state(k - p)
+        return d <= (0 if exact else TOL)
+
     for k in range(n):
+        n0 = orc.n0 = len(orc.trace)
+        if shadow is not None:
+            orc.exact_form = functools.partial(
+                lambda pre, k, c: shadow.form(exact_state(k), c, pre), k=k, c=states[-1][1]
+            )
         out = one_cycle(g, segs, states[-1][0], states[-1][1], orc, max_events)
         seqs.append(out.labels)
         onsets_hist.append(len(out.onsets))
         times.append(out.onsets[0].t if len(out.onsets) == 1 else None)
         new = (out.x, out.prot)
+        if shadow is not None:
+            keys.append((states[-1][1], tuple(orc.trace[n0:])))
         delta = _delta(new, states[-1], orc.lo, orc.hi)
-        if delta == 0 or (not exact and delta <= TOL and prev_delta > 1e-9):
+        if back(1, delta) or (not exact and delta <= TOL and prev_delta > 1e-9):
             status, n_it = "finite", k
             break
         if detect and delta <= TOL:
@@ -145,7 +272,7 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events) -> Piece:
         # cycles back long before one cycle back: only a clear period-1 motion is periodic
         if detect and delta > 1e-6:
             for p in range(2, min(8, len(states)) + 1):
-                if _delta(new, states[-p], orc.lo, orc.hi) <= (0 if exact else TOL):
+                if back(p):
                     status, n_it, q = "periodic", p, sum(onsets_hist[-p:])
                     break
             if status == "periodic":
@@ -154,31 +281,33 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events) -> Piece:
         states.append(new)
     if not detect and status == "none":
         status, n_it = "finite" if n == 0 else "none", n
+    if shadow is not None:
+        orc.settle()
     xs, prot_n = (out.x, out.prot) if out is not None else states[-1]
     first = out.onsets[0].t if out is not None and out.onsets else None
     chat = out is not None and any(o.chatter for o in out.onsets)
     phase_l = -1
     if status == "finite" and times and times[-1] is not None:
         phase_l = len(times) - 1
-        while (
-            phase_l > 0
-            and times[phase_l - 1] is not None
-            and (
-                _delta((times[phase_l - 1], 0), (times[-1], 0), orc.lo, orc.hi)
-                <= (0 if exact else TOL)
-            )
-        ):
+        while phase_l > 0 and times[phase_l - 1] is not None:
+            d = _delta((times[phase_l - 1], 0), (times[-1], 0), orc.lo, orc.hi)
+            if shadow is not None:
+                same = zero(d) and exact_time(phase_l - 1) == exact_time(len(times) - 1)
+            else:
+                same = d <= (0 if exact else TOL)
+            if not same:
+                break
             phase_l -= 1
     return Piece(
         orc.lo, orc.hi, xs.b, xs.a, prot_n, tuple(seqs),
         len(out.onsets) if out is not None else 0, first, chat, status, n_it, q, len(seqs),
         phase_l,
-    )  # fmt: skip
+    ), orc.hi_form  # fmt: skip
 
 
 def _same(a: Piece, b: Piece) -> bool:
-    def eq(u, v):
-        return u == v or abs(u - v) <= TOL * (1 + abs(u))
+    def eq(u, v):  # (u == v implies it: the same test in every arithmetic)
+        return abs(u - v) <= TOL * (1 + abs(u))
 
     same_t = (a.onset_time is None) == (b.onset_time is None) and (
         a.onset_time is None
@@ -193,22 +322,30 @@ def _same(a: Piece, b: Piece) -> bool:
     )  # fmt: skip
 
 
-@functools.lru_cache(maxsize=256)
 def _walk(g: Geometry, prot: bool, n: int, detect: bool, max_events: int, max_pieces: int):
     """All pieces of the ``n``-cycle propagation of start color ``prot`` over [IPEP, IAEP]."""
+    # the number type is part of the key: a float and its Fraction compare (and hash) equal
+    return _walk_cached(type(g.vbar), g, prot, n, detect, max_events, max_pieces)
+
+
+@functools.lru_cache(maxsize=256)
+def _walk_cached(kind, g: Geometry, prot: bool, n: int, detect: bool, max_events: int,
+                 max_pieces: int):  # fmt: skip
     segs = g.segments()
-    exact = isinstance(g.vbar, Fraction)
+    exact = _exact_semantics(g)
+    shadow = _shadow(g, max_events) if type(g.vbar) is Fl else None
     lo, hi = min(g.ipep, g.iaep), max(g.ipep, g.iaep)
     pieces: list[Piece] = []
-    x = lo
+    x, tie = lo, None
     while x < hi:
         if len(pieces) >= max_pieces:
             pieces.append(Piece(x, hi, math.nan, math.nan, False, (), 0, None, False,
                                 "none", -1, 0, 0))  # fmt: skip
             break
-        pc = _probe(g, segs, x, lo, hi, prot, n, detect, max_events)
+        pc, nxt_tie = _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie, shadow)
         nxt = pc.hi if pc.hi > x else math.nextafter(float(x), math.inf)
-        pc = dataclasses.replace(pc, lo=x, hi=nxt)
+        pc = dataclasses.replace(pc, lo=x, hi=nxt, lo_form=tie)
+        tie = nxt_tie
         if pieces and not exact and nxt - x < MICRO:
             # a float artefact: two roots of one breakpoint an ulp apart; in exact arithmetic
             # this interval is a single point, so it carries no measure and no piece
@@ -218,7 +355,7 @@ def _walk(g: Geometry, prot: bool, n: int, detect: bool, max_events: int, max_pi
         if pieces and _same(pieces[-1], pc):
             # limit pieces differ only in their iterations to TOL: keep the largest
             prev = pieces.pop()
-            pc = dataclasses.replace(pc, lo=prev.lo, l=max(pc.l, prev.l))
+            pc = dataclasses.replace(pc, lo=prev.lo, l=max(pc.l, prev.l), lo_form=prev.lo_form)
         pieces.append(pc)
         x = nxt
     return tuple(pieces)

@@ -63,12 +63,11 @@ def chart_config(tag: str, num: int | None, workers: int, nx: int | None = None,
 
 
 def _exact_cell(args):
-    from legjax.theory import boundaries, chart
+    from legjax.theory import chart
 
-    mech, v, a, kw = args
-    r = chart.classify(mech, Fraction(v), Fraction(a), **kw)
-    r["signature"] = boundaries.canonical_signature(r["signature"], mech)
-    return r
+    mech, v, a, kw = args  # every float input read as the dyadic rational it is
+    geom = {k: Fraction(kw[k]) for k in ("iaep", "ipep", "c", "vp") if k in kw}
+    return chart.classify(mech, Fraction(v), Fraction(a), **{**kw, **geom})
 
 
 def exact_check(ds, n: int, workers: int, seed: int = 0) -> str:

@@ -251,33 +251,11 @@ def unanalysed(mechanism: int, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1) -> np
 # ---- fields of a chart ----------------------------------------------------------------------
 
 
-def canonical_signature(sig: str, mechanism: int) -> str:
-    """A signature with float artefacts of the PEP labels removed: with M3 alone the exact
-    PEP has two pieces (s1, s2), but rounding of its value at the end of M2's (empty) window
-    can open a zero-height jump there, labelled s3, with the rest of the ramp as s4; both are
-    s2. Pieces that become identical merge."""
-    if mechanism != 3:
-        return sig
-    out = []
-    for start in sig.split(" || "):
-        pieces = []
-        for p in start.split("|"):
-            p = p.replace("s3", "s2").replace("s4", "s2")
-            if not pieces or pieces[-1] != p:
-                pieces.append(p)
-        out.append("|".join(pieces))
-    return " || ".join(out)
-
-
 def region_labels(ds) -> tuple[np.ndarray, list[str]]:
-    """(vbar, alpha) int labels of the regions (``signature``, canonical: see
-    ``canonical_signature``) and their signature strings."""
-    mech = int(ds.attrs.get("mechanism", 1))
-    names = [canonical_signature(str(s), mech) for s in ds["signatures"].values]
-    uniq = sorted(set(names))
-    remap = np.array([uniq.index(s) for s in names], dtype=np.int32)
+    """(vbar, alpha) int labels of the regions (``signature``) and their signature strings."""
+    names = [str(s) for s in ds["signatures"].values]
     lab = ds["signature"].transpose("vbar", "alpha").values
-    return remap[lab], uniq
+    return lab.astype(np.int32), names
 
 
 def fields(ds) -> dict[str, np.ndarray]:

@@ -268,29 +268,32 @@ class Geometry:
         # continuous, so the PEP jumps between two segments exactly where the offsets differ;
         # deciding that on the offsets (inputs), not on two roundings of one ramp value,
         # keeps a zero-height jump from opening at the end of an empty M2 window
+        # the same goes for slopes: 0 before Tp, M3's k after it (equal iff a3 = 0)
+        ramped = 0 if a3 == 0 else 1
         raw = [
-            (self.Tp * 0, self.Tp, a1, k * 0, k * 0),
-            (self.Tp, tw, a2, k * 0, k),
-            (tw, self.T1, a2 * 0, ramp, k),
+            (self.Tp * 0, self.Tp, a1, k * 0, k * 0, 0),
+            (self.Tp, tw, a2, k * 0, k, ramped),
+            (tw, self.T1, a2 * 0, ramp, k, ramped),
         ]
         out: list[Segment] = []
-        n, off_prev = 0, None
-        for ts, te, off, r0, slope in raw:
+        n, off_prev, tag_prev = 0, None, None
+        for ts, te, off, r0, slope, tag in raw:
             if not te > ts:
                 continue
             p0 = self.ipep + off + r0
             if not out:
                 n += 1
                 out.append(Segment(ts, te, p0, slope, f"s{n}", None))
-                off_prev = off
+                off_prev, tag_prev = off, tag
                 continue
             prev = out[-1]
             jump = None
             if off != off_prev:
                 n += 1
                 jump = f"s{n}"
-            off_prev = off
-            if jump is None and slope == prev.slope:
+            same_slope = tag == tag_prev
+            off_prev, tag_prev = off, tag
+            if jump is None and same_slope:
                 out.append(Segment(ts, te, p0, slope, prev.line, None))
                 continue
             n += 1

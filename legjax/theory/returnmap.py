@@ -30,7 +30,17 @@ from fractions import Fraction
 
 import numpy as np
 
-from legjax.theory.cycle import _SAFETY, Aff, Fl, Geometry, Num, Oracle, fmax, one_cycle
+from legjax.theory.cycle import (
+    _SAFETY,
+    Aff,
+    Fl,
+    Geometry,
+    Num,
+    Oracle,
+    Undecided,
+    fmax,
+    one_cycle,
+)
 
 STARTS = ("retraction", "protraction")
 MICRO = 1e-12  # float pieces narrower than this are rounding artefacts (see _walk)
@@ -109,6 +119,8 @@ class Piece:
     phase_l: int = -1
     # guarded floats: the recorded form whose exact root is ``lo`` (None: lo is exact)
     lo_form: tuple | None = dataclasses.field(default=None, compare=False, repr=False)
+    # guarded floats: () -> the exact (slope, intercept, onset_time) of the piece
+    exact: Callable | None = dataclasses.field(default=None, compare=False, repr=False)
 
     @property
     def phase_defined(self) -> bool:
@@ -156,7 +168,7 @@ class _Shadow:
         if key not in self.maps:
             y = Aff(Fraction(0), Fraction(1))
             out = one_cycle(self.g, self.segs, y, prot, _Replay(signs), self.max_events)
-            t = out.onsets[0].t if len(out.onsets) == 1 else None
+            t = out.onsets[0].t if out.onsets else None  # the first onset's time
             self.maps[key] = (out.x, out.prot, t)
         return self.maps[key]
 
@@ -298,28 +310,47 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
             if not same:
                 break
             phase_l -= 1
-    return Piece(
+    pc = Piece(
         orc.lo, orc.hi, xs.b, xs.a, prot_n, tuple(seqs),
         len(out.onsets) if out is not None else 0, first, chat, status, n_it, q, len(seqs),
         phase_l,
-    ), orc.hi_form  # fmt: skip
+    )  # fmt: skip
+    if shadow is not None:
+        k = len(seqs)
+
+        def exact_values():  # (slope, intercept, first onset time) of the exact piece
+            st = exact_state(k)
+            t = exact_time(k - 1) if k and first is not None else None
+            return st.b, st.a, t
+
+        pc = dataclasses.replace(pc, exact=exact_values)
+    return pc, orc.hi_form
 
 
 def _same(a: Piece, b: Piece) -> bool:
+    """Adjacent pieces that are one: the same branches, status and map (to TOL)."""
+    if not (
+        a.protracting == b.protracting and a.sequence == b.sequence and a.onsets == b.onsets
+        and a.status == b.status and (a.l == b.l or a.status == "limit")
+        and a.phase_l == b.phase_l and a.chatter == b.chatter
+    ):  # fmt: skip
+        return False
+    va, vb = (a.slope, a.intercept, a.onset_time), (b.slope, b.intercept, b.onset_time)
+    try:
+        return _same_map(va, vb)
+    except Undecided:
+        if a.exact is None:
+            raise
+        return _same_map(a.exact(), b.exact())  # guarded: the exact maps decide
+
+
+def _same_map(va, vb) -> bool:
     def eq(u, v):  # (u == v implies it: the same test in every arithmetic)
         return abs(u - v) <= TOL * (1 + abs(u))
 
-    same_t = (a.onset_time is None) == (b.onset_time is None) and (
-        a.onset_time is None
-        or (eq(a.onset_time.a, b.onset_time.a) and eq(a.onset_time.b, b.onset_time.b))
-    )
-    return (
-        a.protracting == b.protracting and a.sequence == b.sequence and a.onsets == b.onsets
-        and a.status == b.status and (a.l == b.l or a.status == "limit")
-        and a.phase_l == b.phase_l
-        and a.chatter == b.chatter
-        and eq(a.slope, b.slope) and eq(a.intercept, b.intercept) and same_t
-    )  # fmt: skip
+    (sa, ia, ta), (sb, ib, tb) = va, vb
+    same_t = (ta is None) == (tb is None) and (ta is None or (eq(ta.a, tb.a) and eq(ta.b, tb.b)))
+    return eq(sa, sb) and eq(ia, ib) and same_t
 
 
 def _walk(g: Geometry, prot: bool, n: int, detect: bool, max_events: int, max_pieces: int):

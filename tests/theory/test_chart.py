@@ -82,16 +82,6 @@ def test_m1_iterations_are_the_printed_max_steps_unless_the_worst_starts_are_uns
     assert cl(1, v, a, nx=nx)["iterations"] == (f if sampled else f - 1)
 
 
-@pytest.mark.xfail(reason="float artefact of theory._probe (docs/chart.md): the probe sits on "
-                   "the continuum's edge 2v-1, the identity piece's float intercept -4e-16 "
-                   "drifts it below, and the whole piece takes the oscillating branch",
-                   strict=False)  # fmt: skip
-def test_m1_float_chart_equals_exact_at_a_known_artefact():
-    v, a = 0.6723650107918112, -0.2183030127205916
-    assert cl(1, F(v), F(a), nx=201)["iterations"] == paper.m1_max_steps(v, a) == 4
-    assert cl(1, v, a, nx=201)["iterations"] == 4  # float: 11
-
-
 @pytest.mark.parametrize(("v", "key"), [(0.3, "-D vbar"), (0.8, "-D vbar"),
                                         (0.8, "D(1-1/vbar)"), (0.8, "-D/(vbar+1)")])  # fmt: skip
 def test_m1_region_boundaries_change_pieces_first(v, key):
@@ -219,9 +209,8 @@ def test_m2_above_d_chatter_is_transient(v):
     """alpha2 > D (PEP above the AEP): every first-return family has chattering pieces, and
     none below D; but exactly, every start not on Sigma_r's continuum of fixed points then
     settles on IPEP + IAEP c in retraction within one cycle, a cycle that reaches the IAEP
-    exactly when the M2 window closes -- so no chatter in Sigma*, status "finite". In floats
-    that tie is broken by rounding and the chart's status reads finite or chatter depending
-    on vbar (test below)."""
+    exactly when the M2 window closes -- so no chatter in Sigma*, status "finite". The float
+    chart reads the same (test_chart_exact.py::test_m2_above_d_float_status_is_the_exact_one)."""
     a = F(21, 10)
     x = np.linspace(-0.99, 0.99, 23)
     fixed = (x >= -0.9) & (x < -1 + 2 * float(v))  # Sigma_r's continuum below IPEP + D v
@@ -237,16 +226,11 @@ def test_m2_above_d_chatter_is_transient(v):
     assert cl(2, v, a, nx=21)["status"] == 0
 
 
-def test_m2_above_d_float_status_is_rounding():
-    st_ = [cl(2, v, 2.2, nx=101)["status"] for v in np.linspace(0.1, 0.95, 12)]
-    assert set(st_) <= {0, 4} and 4 in st_
-
-
 # ---- M3 -------------------------------------------------------------------------------------
 
 
 def _sig3(v, a):
-    return boundaries.canonical_signature(cl(3, v, a, nx=11, n_max=20)["signature"], 3)
+    return cl(3, v, a, nx=11, n_max=20)["signature"]
 
 
 @pytest.mark.parametrize("v", [0.2, 0.3, 0.45])
@@ -269,12 +253,6 @@ def test_m3_status_region_i_limit_ii_iii_periodic():
     iii = cl(3, 0.15, 1.2, nx=201, n_max=120)
     assert ii["status"] == iii["status"] == chart.STATUS.index("periodic")
     assert iii["period"] == 2
-
-
-def test_m3_canonical_signature_removes_the_zero_height_jump():
-    s = "s1,s0,s4:p|s1,s0:r|s2,s0,s4:p|s4,s0,s4:p || s0,s4,s0:r"
-    assert boundaries.canonical_signature(s, 3) == "s1,s0,s2:p|s1,s0:r|s2,s0,s2:p || s0,s2,s0:r"
-    assert boundaries.canonical_signature(s, 2) == s
 
 
 # ---- the measurement ------------------------------------------------------------------------

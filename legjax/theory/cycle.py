@@ -309,12 +309,14 @@ class Oracle:
     a breakpoint sees the piece to its right. For floats, values within ``tol`` relative of
     zero count as ties (a breakpoint computed by one root may be off by an ulp in another).
 
-    Guarded floats (``Fl``, ``tol`` unused) decide exactly or raise ``Undecided``. A probe at
-    a breakpoint found by the previous probe meets the form that defined it, whose value there
-    is exactly 0 but only known to its error bound: ``tie`` = (ordinal of that comparison, its
-    coefficients), recorded in ``hi_form``, names it. The comparisons before it are the same
-    ones (their decisions did not change up to the breakpoint), so the same ordinal and the
-    same float coefficients are the same form, decided by its slope as the exact probe does.
+    Guarded floats (``Fl``, ``tol`` unused) decide every comparison as exact arithmetic does:
+    in floats when the value is farther from 0 than its error bound, else exactly, by
+    replaying the chain of the current cycle in rationals (``exact_form``, set by the caller)
+    and evaluating it at the exact probe point. A probe at a breakpoint found by the previous
+    probe meets the form that defined it, exactly 0 there: ``tie`` (its ``hi_form``) names it
+    by its ordinal and the signs before it (the same decisions: the same computation), and
+    its slope decides, as in the exact probe. Roots within each other's bounds are ordered
+    exactly once per probe (``settle``).
     """
 
     def __init__(self, x: Num, lo: Num, hi: Num, tol: float, tie=None):
@@ -330,7 +332,7 @@ class Oracle:
         self._x_exact = None
         # guarded: the roots (hi_form tuples) within the bounds of the nearest one; the
         # initial bound is a float input, its exact form the constant hi
-        self.contest = [(0, None, None, lambda: Aff(hi, hi * 0))] if self.guarded else []
+        self.contest = [(0, None, None, lambda: Aff(hi, hi * 0), ())] if self.guarded else []
 
     def sign(self, h: Aff) -> int:
         if self.guarded:
@@ -353,7 +355,7 @@ class Oracle:
 
     def _decide(self, h: Aff) -> int:
         self.n += 1
-        if self.tie is not None and self.tie[:3] == (self.n, h.a.v, h.b.v):
+        if self.tie is not None and self.tie[0] == self.n and self.tie[4] == tuple(self.trace):
             self.lo = fmax(self.lo, self.x)  # its root is x* itself
             return 1 if h.b > 0 else -1
         try:
@@ -373,14 +375,19 @@ class Oracle:
         elif r is not None:
             gap, slack = r.v - self.hi.v, _SAFETY * (r.e + self.hi.e)
             if gap < -slack:  # clearly the nearest root so far
-                self.hi, self.hi_form = r, (self.n, h.a.v, h.b.v, self._lazy())
+                self.hi, self.hi_form = r, self._form(h, self._lazy())
                 self.contest = [self.hi_form]
             elif gap <= slack:
                 # as near as the nearest within the bounds (often the same breakpoint met
                 # again): which one ends the piece is settled exactly, once, by ``settle``
                 self.hi = fmin(self.hi, r)
-                self.contest.append((self.n, h.a.v, h.b.v, self._lazy()))
+                self.contest.append(self._form(h, self._lazy()))
         return sg
+
+    def _form(self, h: Aff, exact: Callable[[], Aff]) -> tuple:
+        """A recorded form: (ordinal, a, b, thunk of its exact form in x0, the signs before
+        it). The same signs before it mean the same computation, so the same form."""
+        return (self.n, h.a.v, h.b.v, exact, tuple(self.trace))
 
     def _lazy(self):
         prefix, f, cache = tuple(self.trace[self.n0 :]), self.exact_form, []
@@ -408,7 +415,7 @@ class Oracle:
             else:
                 self.settle()
                 if r < _root(self.contest[0]):
-                    self.hi, self.hi_form = _fl(r), (self.n, h.a.v, h.b.v, lambda: he)
+                    self.hi, self.hi_form = _fl(r), self._form(h, lambda: he)
                     self.contest = [self.hi_form]
         v = he.a + he.b * x
         return (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)

@@ -6,8 +6,9 @@
 
 Classifies every cell of the 100 x 100 reference grid (tests/data/chart_exact_m{mech}.npz,
 ``experiments/chart_references.py``) in floats, in one process, and prints the cells whose
-fields differ from the exact ones, cells per CPU second (the machine may be shared) and (for a checkout with guarded floats)
-the share of cells recomputed in rationals. ``--root`` imports legjax from another tree.
+fields differ from the exact ones, cells per CPU second (the machine may be shared) and,
+for a checkout with guarded floats, the share of cells recomputed in rationals. ``--root``
+imports legjax from another tree.
 """
 
 from __future__ import annotations

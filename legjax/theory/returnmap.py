@@ -225,54 +225,79 @@ def _compose(m: Aff, s: Aff) -> Aff:
     return Aff(m.a + m.b * s.a, m.b * s.b)
 
 
+class _Chain:
+    """The exact states of one guarded probe, affine in x0, composed on demand from the
+    exact one-cycle maps (``_Shadow``) of the decision paths its cycles took."""
+
+    def __init__(self, shadow: _Shadow):
+        self.shadow, self.keys, self.ex = shadow, [], [Aff(Fraction(0), Fraction(1))]
+
+    def state(self, k: int) -> Aff:
+        """The exact state after k cycles."""
+        while len(self.ex) <= k:
+            m = self.shadow.cycle(*self.keys[len(self.ex) - 1])[0]
+            self.ex.append(_compose(m, self.ex[-1]))
+        return self.ex[k]
+
+    def time(self, k: int) -> Aff:
+        """The exact time of the first onset in cycle k (0-based)."""
+        return _compose(self.shadow.cycle(*self.keys[k])[2], self.state(k))
+
+    def form(self, k: int, prot: bool):
+        """prefix -> the exact form of the comparison after ``prefix`` in cycle k."""
+        return lambda prefix: self.shadow.form(self.state(k), prot, prefix)
+
+    def values(self, k: int, onset: bool):
+        """() -> the exact (slope, intercept, first onset time) after k cycles."""
+
+        def get():
+            st = self.state(k)
+            return st.b, st.a, self.time(k - 1) if k and onset else None
+
+        return get
+
+
+def _may_be_zero(d) -> bool:
+    """A guarded delta (an enclosure) that may be 0: only the exact states can tell."""
+    return d != math.inf and not d.v > _SAFETY * d.e
+
+
 def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=None):
     """The piece to the right of ``x`` and the form that ends it (``Oracle.hi_form``).
-    shadow: the guarded walk's ``_Shadow`` (exact zero tests), None otherwise."""
+    shadow: the guarded walk's ``_Shadow`` (exact ties and zero tests), None otherwise."""
     exact = _exact_semantics(g)
     orc = Oracle(x, lo, hi, 0.0 if exact else 64 * np.finfo(float).eps, tie)
+    chain = _Chain(shadow) if shadow is not None else None
     states = [(Aff(x * 0, x * 0 + 1), prot)]
-    keys: list[tuple] = []  # guarded: each cycle's (start color, decisions)
-    ex = [Aff(Fraction(0), Fraction(1))]  # guarded: exact states, affine in x0, on demand
-
-    def exact_state(k: int) -> Aff:
-        while len(ex) <= k:
-            ex.append(_compose(shadow.cycle(*keys[len(ex) - 1])[0], ex[-1]))
-        return ex[k]
-
-    def exact_time(k: int) -> Aff:
-        return _compose(shadow.cycle(*keys[k])[2], exact_state(k))
-
-    def zero(d) -> bool:
-        """A guarded delta (enclosure) may be 0: only the exact states can tell."""
-        return d != math.inf and not d.v > _SAFETY * d.e
-
     seqs: list[tuple[str, ...]] = []
     onsets_hist: list[int] = []
     times: list[Aff | None] = []
     status, n_it, q, out = "none", -1, 0, None
     prev_delta = math.inf
 
-    def back(p: int, d=None) -> bool:
-        """The new state equals the one p cycles back, exactly (float: to TOL)."""
-        d = _delta(new, states[-p], orc.lo, orc.hi) if d is None else d
-        if shadow is not None:
-            k = len(states)  # the new state is the state after k cycles
-            return zero(d) and exact_state(k) == exact_state(k - p)
+    def equal(d, exact_equal: Callable[[], bool]) -> bool:
+        """A zero test: exact (exact and guarded arithmetic), to TOL in plain floats."""
+        if chain is not None:
+            return _may_be_zero(d) and exact_equal()
         return d <= (0 if exact else TOL)
+
+    def back(p: int, d=None) -> bool:
+        """The new state (after k cycles) equals the one p cycles back."""
+        d = _delta(new, states[-p], orc.lo, orc.hi) if d is None else d
+        k = len(states)
+        return equal(d, lambda: new[1] == states[-p][1] and chain.state(k) == chain.state(k - p))
 
     for k in range(n):
         n0 = orc.n0 = len(orc.trace)
-        if shadow is not None:
-            orc.exact_form = functools.partial(
-                lambda pre, k, c: shadow.form(exact_state(k), c, pre), k=k, c=states[-1][1]
-            )
+        if chain is not None:
+            orc.exact_form = chain.form(k, states[-1][1])
         out = one_cycle(g, segs, states[-1][0], states[-1][1], orc, max_events)
         seqs.append(out.labels)
         onsets_hist.append(len(out.onsets))
         times.append(out.onsets[0].t if len(out.onsets) == 1 else None)
         new = (out.x, out.prot)
-        if shadow is not None:
-            keys.append((states[-1][1], tuple(orc.trace[n0:])))
+        if chain is not None:
+            chain.keys.append((states[-1][1], tuple(orc.trace[n0:])))
         delta = _delta(new, states[-1], orc.lo, orc.hi)
         if back(1, delta) or (not exact and delta <= TOL and prev_delta > 1e-9):
             status, n_it = "finite", k
@@ -283,47 +308,36 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         # a fixed point with a multiplier near -1 returns to within TOL of its state two
         # cycles back long before one cycle back: only a clear period-1 motion is periodic
         if detect and delta > 1e-6:
-            for p in range(2, min(8, len(states)) + 1):
-                if back(p):
-                    status, n_it, q = "periodic", p, sum(onsets_hist[-p:])
-                    break
-            if status == "periodic":
+            p = next((p for p in range(2, min(8, len(states)) + 1) if back(p)), None)
+            if p is not None:
+                status, n_it, q = "periodic", p, sum(onsets_hist[-p:])
                 break
         prev_delta = delta
         states.append(new)
     if not detect and status == "none":
         status, n_it = "finite" if n == 0 else "none", n
-    if shadow is not None:
+    if chain is not None:
         orc.settle()
     xs, prot_n = (out.x, out.prot) if out is not None else states[-1]
     first = out.onsets[0].t if out is not None and out.onsets else None
     chat = out is not None and any(o.chatter for o in out.onsets)
+
+    def same_time(i: int) -> bool:  # the onset of cycle i is that of the last cycle
+        d = _delta((times[i], 0), (times[-1], 0), orc.lo, orc.hi)
+        return equal(d, lambda: chain.time(i) == chain.time(len(times) - 1))
+
     phase_l = -1
     if status == "finite" and times and times[-1] is not None:
         phase_l = len(times) - 1
-        while phase_l > 0 and times[phase_l - 1] is not None:
-            d = _delta((times[phase_l - 1], 0), (times[-1], 0), orc.lo, orc.hi)
-            if shadow is not None:
-                same = zero(d) and exact_time(phase_l - 1) == exact_time(len(times) - 1)
-            else:
-                same = d <= (0 if exact else TOL)
-            if not same:
-                break
+        while phase_l > 0 and times[phase_l - 1] is not None and same_time(phase_l - 1):
             phase_l -= 1
     pc = Piece(
         orc.lo, orc.hi, xs.b, xs.a, prot_n, tuple(seqs),
         len(out.onsets) if out is not None else 0, first, chat, status, n_it, q, len(seqs),
         phase_l,
     )  # fmt: skip
-    if shadow is not None:
-        k = len(seqs)
-
-        def exact_values():  # (slope, intercept, first onset time) of the exact piece
-            st = exact_state(k)
-            t = exact_time(k - 1) if k and first is not None else None
-            return st.b, st.a, t
-
-        pc = dataclasses.replace(pc, exact=exact_values)
+    if chain is not None:
+        pc = dataclasses.replace(pc, exact=chain.values(len(seqs), first is not None))
     return pc, orc.hi_form
 
 

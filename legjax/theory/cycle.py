@@ -106,7 +106,7 @@ class Fl:
             d, e = self.v - o, self.e  # fl(v - o) has the sign of v - o
         if e == 0.0 or abs(d) > _SAFETY * e:
             return (d > 0) - (d < 0)
-        raise Undecided(f"{self!r} vs {o!r}")
+        raise Undecided(self, o)  # (no message formatting: this path is taken often)
 
     def __lt__(self, o):
         return self._sign(o) < 0
@@ -197,8 +197,11 @@ class Aff(NamedTuple):
         return self.a + self.b * x
 
 
+_FL0 = Fl(0.0)
+
+
 def const(v: Num) -> Aff:
-    return Aff(v, v * 0)
+    return Aff(v, _FL0) if type(v) is Fl else Aff(v, v * 0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -268,6 +268,9 @@ def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = No
                         "over the pieces of both starts"}),
             "multiple_stepping": (dims, grid("multiple_stepping", bool),
                                   {"long_name": "some cycle of Sigma has >= 2 onsets of L2"}),
+            "exact_fallback": (dims, grid("exact_fallback", bool),
+                               {"long_name": "cell recomputed in rationals (a float "
+                                "comparison too close to call)"}),
             "period": (dims, grid("period", np.int32),
                        {"long_name": "period (L1 cycles) of a periodic orbit; 0 where none"}),
             "compression": (dims, grid("compression", float),

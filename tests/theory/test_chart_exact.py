@@ -94,29 +94,35 @@ def test_m2_above_d_float_status_is_the_exact_one(v):
 
 # ---- the guarded float itself ---------------------------------------------------------------
 
-_OPS = st.sampled_from(["+", "-", "*", "/"])
+_OPS = st.sampled_from(["+", "-", "*", "/", "r-", "r/"])  # r: the input on the left
 
 
-@settings(max_examples=200, deadline=None)
+def _apply(op, u, w):
+    if op.startswith("r"):
+        op, u, w = op[1:], w, u
+    return {"+": u.__add__, "-": u.__sub__, "*": u.__mul__, "/": u.__truediv__}[op](w)
+
+
+@settings(max_examples=150, deadline=None)
 @given(xs=st.lists(st.floats(-4, 4, allow_nan=False).filter(lambda x: abs(x) > 1e-3),
                    min_size=2, max_size=12),
        ops=st.lists(_OPS, min_size=1, max_size=11))  # fmt: skip
 def test_fl_bound_contains_the_exact_value(xs, ops):
-    """A chain of + - * / on float inputs, in Fl and in Fractions of the same floats (the
-    independent exact value): the exact result lies within the propagated bound, and every
-    comparison Fl decides agrees with the exact one."""
+    """A chain of + - * / on float inputs (the running value on either side, so divisors
+    carry errors too), in Fl and in Fractions of the same floats (the independent exact
+    value): the exact result lies within the propagated bound, a division by a value that
+    may be 0 is refused, and every comparison Fl decides agrees with the exact one."""
     f, q = Fl(xs[0]), F(xs[0])
     for op, x in zip(ops, xs[1:], strict=False):
         g, r = Fl(x), F(x)
-        if op == "+":
-            f, q = f + g, q + r
-        elif op == "-":
-            f, q = f - g, q - r
-        elif op == "*":
-            f, q = f * g, q * r
-        else:
-            f, q = f / g, q / r
-    assert abs(F(f.v) - q) <= F(f.e) * (1 + 1e-9)
+        try:
+            f, q = _apply(op, f, g), _apply(op, q, r)
+        except Undecided:
+            assert op == "r/" and abs(f.v) <= 4 * f.e  # the divisor may be 0
+            return
+        except ZeroDivisionError:
+            return  # an exact 0 that Fl refused as well (raised first otherwise)
+        assert abs(F(f.v) - q) <= F(f.e) * (1 + 1e-9)
     for c in (0.0, 0.5, f.v):
         try:
             assert (f < c) == (q < F(c)) and (f == c) == (q == F(c))

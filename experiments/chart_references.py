@@ -1,6 +1,6 @@
 """Exact references for the float/exact chart equality tests (``tests/theory/test_chart_exact.py``).
 
-    python experiments/chart_references.py --workers 2      # ~10 min on 2 cores
+    python experiments/chart_references.py --workers 2      # ~10 min of 2 idle cores
 
 Classifies, in rational arithmetic (``chart.classify`` with ``Fraction(float)`` inputs, the
 geometry keywords included: every float is a dyadic rational, and a cell that lies exactly on a
@@ -14,13 +14,17 @@ boundary is decided by that value, not by the decimal grid value), every cell of
 and writes them to ``tests/data/chart_exact_m1.npz`` and ``chart_exact_m2.npz`` (fields:
 ``vbar``, ``alpha`` grids; ``iterations``, ``status``, ``period``, ``multiple_stepping``,
 ``pieces_first``/``pieces_asymptotic`` (..., 2); ``signature`` an index into ``signatures``;
-for M1 the same fields prefixed ``col_`` over (``col_vbar``, ``alpha400``)).
+``known``: the cell is computed (-9 elsewhere); for M1 the same fields prefixed ``col_`` over
+(``col_vbar``, ``alpha400``)). Cells are computed in the order the tests check them (the
+artefact columns at every 4th alpha, the first 250 of each grid's seeded order, then the
+rest) and logged one per line as they finish, so a run can be interrupted and resumed.
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import json
 import multiprocessing
 import time
 from fractions import Fraction
@@ -56,64 +60,98 @@ def artefact_columns() -> tuple[np.ndarray, np.ndarray]:
     return np.array(sorted(cols)), cfg.alpha
 
 
-def exact_cell(args) -> dict:
+def exact_cell(args) -> tuple:
     from legjax.theory import chart
 
-    mech, v, a = args
+    key, mech, v, a = args
     g = {k: Fraction(x) for k, x in GEOM.items()}
-    return chart.classify(mech, Fraction(float(v)), Fraction(float(a)), **KW, **g)
+    r = chart.classify(mech, Fraction(float(v)), Fraction(float(a)), **KW, **g)
+    return key, {f: np.asarray(r[f]).tolist() for f in FIELDS}
 
 
-def table(rows: list[dict], shape, prefix: str, names: list[str]) -> dict[str, np.ndarray]:
-    out = {}
-    for f in FIELDS:
-        if f == "signature":
-            idx = []
-            for r in rows:
-                if r[f] not in names:
-                    names.append(r[f])
-                idx.append(names.index(r[f]))
-            out[prefix + f] = np.array(idx, np.int16).reshape(shape)
-        elif f.startswith("pieces"):
-            out[prefix + f] = np.array([r[f] for r in rows], np.int16).reshape(*shape, 2)
-        else:
-            dt = bool if f == "multiple_stepping" else np.int16
-            out[prefix + f] = np.array([r[f] for r in rows], dt).reshape(shape)
-    return out
+def order(n: int, mech: int) -> np.ndarray:
+    """The seeded order in which grid cells are computed (and sampled by the tests)."""
+    return np.random.default_rng(13 + mech).permutation(n)
 
 
-def run(mech: int, workers: int) -> Path:
-    vb, al = grids(mech)
-    tasks = [(mech, v, a) for v in vb for a in al]
-    extra = {}
-    if mech == 1:
-        cv, a4 = artefact_columns()
-        tasks += [(mech, v, a) for v in cv for a in a4]
-        extra = {"col_vbar": cv, "alpha400": a4}
+def tasks() -> list[tuple]:
+    """Every cell, the ones the tests check first: every 4th alpha of the artefact columns
+    and the first 250 cells of each grid's seeded order, then the rest in that order."""
+    cv, a4 = artefact_columns()
+    cols = [(("col", 1, i, j), 1, cv[i], a4[j]) for j in range(a4.size) for i in range(cv.size)]
+    first, rest = [t for t in cols if t[0][3] % 4 == 0], [t for t in cols if t[0][3] % 4]
+    for mech in (1, 2):
+        vb, al = grids(mech)
+        perm = [divmod(int(c), al.size) for c in order(vb.size * al.size, mech)]
+        cells = [(("grid", mech, i, j), mech, vb[i], al[j]) for i, j in perm]
+        first, rest = first + cells[:250], rest + cells[250:]
+    return first + rest
+
+
+def compute(workers: int, log: Path) -> None:
+    """Classify every task not yet in ``log`` (one JSON line per cell, appended as they
+    finish, so an interrupted run resumes)."""
+    done = {tuple(json.loads(line)["key"]) for line in log.open()} if log.exists() else set()
+    todo = [t for t in tasks() if t[0] not in done]
+    print(f"{len(done)} cells done, {len(todo)} to go", flush=True)
     t0 = time.perf_counter()
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        rows = list(pool.map(exact_cell, tasks, chunksize=25))
-    names: list[str] = []
-    data = {"vbar": vb, "alpha": al, **extra,
-            **table(rows[: vb.size * al.size], (vb.size, al.size), "", names)}  # fmt: skip
-    if mech == 1:
-        data |= table(rows[vb.size * al.size :], (cv.size, a4.size), "col_", names)
-    data["signatures"] = np.array(names)
-    data["params"] = np.array([KW["nx"], KW["n_max"]])
-    path = ROOT / f"tests/data/chart_exact_m{mech}.npz"
-    np.savez_compressed(path, **data)
-    print(f"M{mech}: {len(tasks)} exact cells in {time.perf_counter() - t0:.0f} s -> {path}")
-    return path
+    with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool, log.open("a") as out:
+        for n, (key, r) in enumerate(pool.map(exact_cell, todo, chunksize=4), 1):
+            out.write(json.dumps({"key": key, **r}) + "\n")
+            out.flush()
+            if n % 200 == 0:
+                print(f"{n} cells, {time.perf_counter() - t0:.0f} s", flush=True)
+
+
+def write(log: Path) -> None:
+    """tests/data/chart_exact_m{1,2}.npz from the cells in ``log``; cells not computed yet
+    are marked False in ``known`` (``col_known``)."""
+    rows = {tuple(d["key"]): d for d in map(json.loads, log.open())}
+    cv, a4 = artefact_columns()
+    for mech in (1, 2):
+        vb, al = grids(mech)
+        parts = [("", "grid", vb.size, al.size)]
+        parts += [("col_", "col", cv.size, a4.size)] if mech == 1 else []
+        data: dict = {"vbar": vb, "alpha": al}
+        if mech == 1:
+            data |= {"col_vbar": cv, "alpha400": a4}
+        names: list[str] = []
+        for prefix, kind, n0, n1 in parts:
+            known = np.zeros((n0, n1), bool)
+            arrs = {f: np.full((n0, n1, 2) if f.startswith("pieces") else (n0, n1), -9,
+                               np.int16) for f in FIELDS}  # fmt: skip
+            for i in range(n0):
+                for j in range(n1):
+                    d = rows.get((kind, mech, i, j))
+                    if d is None:
+                        continue
+                    known[i, j] = True
+                    for f in FIELDS:
+                        val = d[f]
+                        if f == "signature":
+                            if val not in names:
+                                names.append(val)
+                            val = names.index(val)
+                        arrs[f][i, j] = val
+            data |= {prefix + "known": known, **{prefix + f: v for f, v in arrs.items()}}
+            print(f"M{mech} {kind}: {known.sum()} of {known.size} cells")
+        data["signatures"] = np.array(names)
+        np.savez_compressed(ROOT / f"tests/data/chart_exact_m{mech}.npz", **data)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--only", type=int, choices=(1, 2))
+    ap.add_argument("--log", default="results/chart_exact_cells.jsonl",
+                    help="the cells computed so far (resumable)")  # fmt: skip
+    ap.add_argument("--write-only", action="store_true", help="only write the npz files")
     args = ap.parse_args()
-    for mech in (1, 2) if args.only is None else (args.only,):
-        run(mech, args.workers)
+    log = Path(args.log)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    if not args.write_only:
+        compute(args.workers, log)
+    write(log)
 
 
 if __name__ == "__main__":

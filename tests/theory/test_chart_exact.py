@@ -5,7 +5,6 @@ arithmetic on ``Fraction(float)`` inputs (every float is a dyadic rational), reg
 ``python experiments/chart_references.py`` (tests/data/README.md); the float charts are
 computed here with the float inputs of the same cells."""
 
-import random
 from fractions import Fraction as F
 from pathlib import Path
 
@@ -42,13 +41,15 @@ def _mismatch(mech, v, a, want):
 
 @pytest.mark.parametrize("mech", [1, 2])
 def test_float_chart_equals_exact_on_a_seeded_sample(mech):
-    """250 seeded cells of each 100 x 100 chart (500 in all): iterations, pieces, signature,
-    status, period and multiple stepping equal the exact references cell by cell. Catches
-    every float artefact of docs/chart.md that falls in the sample (before the fix: 1 to 3
-    wrong cells per 100 in M1, more in M2, where the M2 tie above D is one)."""
+    """250 seeded cells of each 100 x 100 chart (500 in all; the first computed cells of the
+    order ``chart_references.order`` draws): iterations, pieces, signature, status, period
+    and multiple stepping equal the exact references cell by cell. Catches every float
+    artefact of docs/chart.md that falls in the sample (before the fix: MEASURED_BEFORE)."""
     ref = _ref(mech)
     nv, na = ref["iterations"].shape
-    cells = random.Random(13 + mech).sample(range(nv * na), 250)
+    perm = np.random.default_rng(13 + mech).permutation(nv * na)
+    cells = [int(c) for c in perm if ref["known"].flat[c]][:250]
+    assert len(cells) == 250
     bad = []
     for c in cells:
         i, j = divmod(c, na)
@@ -61,11 +62,12 @@ def test_float_chart_equals_exact_on_a_seeded_sample(mech):
 def test_float_chart_equals_exact_down_the_artefact_columns():
     """The M1 columns where the float chart was wrong down most of the column (vbar 0.51,
     0.585, 0.785 of the 400 x 400 grid, 0.5869 of the 100 x 100 one), at every 4th of the
-    400 alphas: every field equals the exact reference."""
+    400 alphas (all 400 would take ~4 times as long): every field equals the exact one."""
     ref = _ref(1)
     bad = []
     for i, v in enumerate(ref["col_vbar"]):
         for j in range(0, ref["alpha400"].size, 4):
+            assert ref["col_known"][i, j]
             m = _mismatch(1, v, ref["alpha400"][j], _want(ref, "col_", i, j))
             if m:
                 bad.append(m)

@@ -76,16 +76,18 @@ def order(n: int, mech: int) -> np.ndarray:
 
 def tasks() -> list[tuple]:
     """Every cell, the ones the tests check first: every 4th alpha of the artefact columns
-    and the first 250 cells of each grid's seeded order, then the rest in that order."""
+    and the first 250 cells of each grid's seeded order; then the rest of both grids in that
+    order, alternately; then the other alphas of the columns."""
     cv, a4 = artefact_columns()
     cols = [(("col", 1, i, j), 1, cv[i], a4[j]) for j in range(a4.size) for i in range(cv.size)]
-    first, rest = [t for t in cols if t[0][3] % 4 == 0], [t for t in cols if t[0][3] % 4]
+    first, rest = [t for t in cols if t[0][3] % 4 == 0], []
     for mech in (1, 2):
         vb, al = grids(mech)
         perm = [divmod(int(c), al.size) for c in order(vb.size * al.size, mech)]
         cells = [(("grid", mech, i, j), mech, vb[i], al[j]) for i, j in perm]
-        first, rest = first + cells[:250], rest + cells[250:]
-    return first + rest
+        first, rest = first + cells[:250], rest + [cells[250:]]
+    both = [t for pair in zip(*rest, strict=True) for t in pair]  # M1, M2 alternately
+    return first + both + [t for t in cols if t[0][3] % 4]
 
 
 def compute(workers: int, log: Path) -> None:

@@ -38,6 +38,7 @@ from legjax.theory.cycle import (
     Num,
     Oracle,
     Undecided,
+    _fl,
     fmax,
     one_cycle,
 )
@@ -161,6 +162,7 @@ class _Shadow:
             g, **{f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "c", "vp")},
             a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
         self.segs, self.max_events, self.maps, self.forms = self.g.segments(), max_events, {}, {}
+        self.rounded: dict = {}  # the maps' coefficients as guarded floats
 
     def cycle(self, prot: bool, signs: tuple[int, ...]):
         """(state map, color, onset-time map or None) of one cycle, affine in the start y."""
@@ -239,6 +241,16 @@ class _Chain:
             self.ex.append(_compose(m, self.ex[-1]))
         return self.ex[k]
 
+    def step(self, k: int, x: Aff) -> Aff:
+        """Cycle k applied to the guarded state x as one affine map y -> t + s y, its
+        coefficients the exact ones rounded: the bounds then grow by |s| a cycle."""
+        key = self.keys[k]
+        if key not in self.shadow.rounded:
+            m = self.shadow.cycle(*key)[0]
+            self.shadow.rounded[key] = (_fl(m.a), _fl(m.b))
+        t, s = self.shadow.rounded[key]
+        return Aff(t + s * x.a, s * x.b)
+
     def time(self, k: int) -> Aff:
         """The exact time of the first onset in cycle k (0-based)."""
         return _compose(self.shadow.cycle(*self.keys[k])[2], self.state(k))
@@ -255,6 +267,12 @@ class _Chain:
             return st.b, st.a, self.time(k - 1) if k and onset else None
 
         return get
+
+
+# Bounds of a state carried through cycles grow geometrically: the cancellation that makes
+# an exact cycle map contract (or keep) the state is invisible to error propagation. Above
+# this bound a guarded state is recomputed from the previous one by the exact cycle map.
+_REANCHOR = 2.0**-40
 
 
 def _may_be_zero(d) -> bool:
@@ -298,6 +316,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         new = (out.x, out.prot)
         if chain is not None:
             chain.keys.append((states[-1][1], tuple(orc.trace[n0:])))
+            if max(out.x.a.e, out.x.b.e) > _REANCHOR:
+                new = (chain.step(k, states[-1][0]), out.prot)
         delta = _delta(new, states[-1], orc.lo, orc.hi)
         if back(1, delta) or (not exact and delta <= TOL and prev_delta > 1e-9):
             status, n_it = "finite", k
@@ -318,7 +338,7 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         status, n_it = "finite" if n == 0 else "none", n
     if chain is not None:
         orc.settle()
-    xs, prot_n = (out.x, out.prot) if out is not None else states[-1]
+    xs, prot_n = new if out is not None else states[-1]
     first = out.onsets[0].t if out is not None and out.onsets else None
     chat = out is not None and any(o.chatter for o in out.onsets)
 

@@ -124,16 +124,25 @@ def test_m1_thin_region_ii_boundary_sign_misprint(v):
 # ---- M2 -------------------------------------------------------------------------------------
 
 
-def _l_m2(x, v, a, c=0.1):
+def _l_m2(x, v, a, c=F(1, 10)):
     """Exact iterations of Sigma_r at start x (M2, region III), derived by hand: with
     y = x - (IPEP + D v), the starts captured by M2 are y in [0, a + c); a capture on the
     top of M2 maps y to y - a (v + 1), one at its rising edge (y < a) sends the start into
     the continuum of fixed points below IPEP + D v, so l = floor(y / (a (v + 1))) + 1 there
-    and 0 elsewhere; its supremum is ceil((c + a)/(a (v + 1))) = m2_max_steps + 1."""
-    y = np.asarray(x, float) - (-1 + 2 * float(v))
-    a, c = float(a), float(c)
-    inside = (y >= 0) & (y < a + c)
-    return np.where(inside, np.floor(y / (a * (float(v) + 1))) + 1, 0).astype(int)
+    and 0 elsewhere; its supremum is ceil((c + a)/(a (v + 1))) = m2_max_steps + 1.
+
+    The boundaries e + k a (v + 1) and e + a + c (e = IPEP + D v) are computed in rationals
+    and, as ``PiecewiseMap.index`` reads a map's breakpoints, rounded to float (a float
+    sample at a boundary's rounded value lies on its right: y = a + c computed in floats
+    made x = -0.687 at v = 13/125, a = 1/200 read as inside)."""
+    v, a, c = F(v), F(a), F(c)
+    e, w = -1 + 2 * v, a * (v + 1)
+    x = np.asarray(x, float)
+    inside = (x >= float(e)) & (x < float(e + a + c))
+    k = np.arange(1, math.ceil((a + c) / w) + 1)
+    steps = np.array([float(e + n * w) for n in k])
+    l = 1 + (x[:, None] >= steps[None, :]).sum(axis=1)  # noqa: E741
+    return np.where(inside, l, 0).astype(int)
 
 
 @settings(max_examples=30, deadline=None)

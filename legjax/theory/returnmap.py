@@ -300,10 +300,16 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         return d <= (0 if exact else TOL)
 
     def back(p: int, d=None) -> bool:
-        """The new state (after k cycles) equals the one p cycles back."""
+        """The new state (after k cycles) equals the one p cycles back: exactly for p = 1
+        (Sigma^(l+1) = Sigma^l; plain floats: delta 0), to TOL for a period p >= 2 in every
+        arithmetic (a periodic limit, as "limit" is for p = 1)."""
         d = _delta(new, states[-p], orc.lo, orc.hi) if d is None else d
+        if p > 1:
+            return d <= TOL
         k = len(states)
-        return equal(d, lambda: new[1] == states[-p][1] and chain.state(k) == chain.state(k - p))
+        if chain is None:
+            return d == 0
+        return _may_be_zero(d) and new[1] == states[-1][1] and chain.state(k) == chain.state(k - 1)
 
     for k in range(n):
         n0 = orc.n0 = len(orc.trace)

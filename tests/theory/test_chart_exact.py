@@ -44,7 +44,8 @@ def test_float_chart_equals_exact_on_a_seeded_sample(mech):
     """250 seeded cells of each 100 x 100 chart (500 in all; the first computed cells of the
     order ``chart_references.order`` draws): iterations, pieces, signature, status, period
     and multiple stepping equal the exact references cell by cell. Catches every float
-    artefact of docs/chart.md that falls in the sample (before the fix: MEASURED_BEFORE)."""
+    artefact of docs/chart.md that falls in the sample (before the fix: 169 of the 10000
+    M1 cells and 604 of the M2 cells were wrong, docs/chart.md)."""
     ref = _ref(mech)
     nv, na = ref["iterations"].shape
     perm = np.random.default_rng(13 + mech).permutation(nv * na)

@@ -27,7 +27,7 @@ DENSITIES = {
 QUICK_SWEEP = ["sweep.vbar.num=8", "sweep.ic.num=24"]
 QUICK_CHART = ["chart.vbar.num=24", "chart.alpha.num=24", "chart.nx=201", "chart.n_max=20",
                "chart.workers=1"]  # fmt: skip
-QUICK_CHART_M3 = ["chart.vbar.num=16", "chart.alpha.num=16", "chart.nx=201", "chart.n_max=30"]
+QUICK_CHART_M3 = ["chart.vbar.num=10", "chart.alpha.num=10", "chart.nx=201", "chart.n_max=30"]
 TWO_CYCLE = (0.3, 1.2)  # region III point whose Sigma* is a two-cycle (legjax.theory.m3dyn)
 CHAOS = (0.1, 0.5)  # the paper gives no parameters; its alpha3 and lowest speed (docs/m3.md)
 DOCS_IMG = CONFIGS.parent / "docs" / "img"

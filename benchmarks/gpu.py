@@ -7,8 +7,8 @@ of each workload on the default backend and, in a child process with ``JAX_PLATF
 the CPU, and counts the runs whose per-run results (phase, cycles, undefined, chatter) differ:
 f64 should give none; f32 differences are reported with their largest phase difference.
 
-Needs only numpy, jax, tomli_w and legjax's engines (no xarray, h5netcdf or matplotlib: the
-GPU machine may lack them; the script says which of them are missing and goes on).
+Needs legjax's dependencies except matplotlib and tqdm (``import legjax`` loads xarray and
+h5netcdf): it checks for them first and stops in one line naming what is missing.
 
 Usage::
 
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-OPTIONAL = ("xarray", "h5netcdf", "matplotlib", "tqdm")
+REQUIRED = ("numpy", "jax", "xarray", "h5netcdf", "h5py", "tomli_w", "scipy")
 FIELDS = ("phase", "cycles", "undefined", "chatter")
 # name -> (config, --set overrides, (n_vbar, n_alpha, n_ic) at scale 1); shared/bench/README.md
 WORKLOADS = {
@@ -63,18 +63,11 @@ def _config(name: str, method: str, dtype: str, scale: float):
 
 
 def results(cfg) -> dict[str, np.ndarray]:
-    """Per-run result fields of ``cfg`` as numpy arrays, without building a cube."""
-    from legjax.engine import exact, simulate
+    """Per-run result fields of ``cfg`` as numpy arrays, without building a cube (the
+    sweep's own engine dispatch, ``legjax.sweep.run_results``)."""
+    from legjax.sweep import run_results
 
-    if cfg.method == "exact":
-        return exact.run_sweep_results(cfg)[0]
-    grid = simulate.pair_grid if cfg.network is None else simulate.network_grid
-    state, params, _ = grid(cfg)
-    ref = 0 if cfg.network is None else cfg.network.ref
-    return simulate.run_chunks(
-        state, params, n_transient=cfg.n_transient, n_window=cfg.n_window,
-        chunk_size=cfg.chunk_size, ref=ref,
-    )  # fmt: skip
+    return run_results(cfg)[0]
 
 
 def _leg_steps(cfg) -> float:
@@ -148,10 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.save_check:
         _save_check(args.check_scale, args.save_check)
         return 0
-    missing = [m for m in OPTIONAL if importlib.util.find_spec(m) is None]
+    missing = [m for m in REQUIRED if importlib.util.find_spec(m) is None]
+    if missing:
+        print(f"gpu.py: missing packages legjax needs: {', '.join(missing)}", file=sys.stderr)
+        return 2
     import jax
 
-    print(f"backend {jax.default_backend()}, devices {jax.devices()}; missing: {missing or 'none'}")
+    print(f"backend {jax.default_backend()}, devices {jax.devices()}")
     rows = [time_one(n, m, d, args.scale) for n in WORKLOADS for m, d in VARIANTS
             if not (m == "exact" and n == "fig2")]  # fmt: skip
     print(table(rows))

@@ -479,9 +479,6 @@ def _timed(progress, store, t0: float, check=lambda: None):
     """``progress`` that also logs, after the first chunk computed here, how long the rest
     should take (at that chunk's rate, compilation included: an upper estimate), then calls
     ``check()`` (a safe point to stop at)."""
-    import logging
-
-    log = logging.getLogger("legjax")
     start = sum(store.bounds(k)[1] - store.bounds(k)[0] for k in store.done_before)
     said = False
 

@@ -25,19 +25,20 @@ def _executor(cfg: Config, executor):
     return executor
 
 
-def _compute(cfg: Config, progress, **kw):
-    """Every run of ``cfg`` through its engine, chunk by chunk (``kw``: ``map_chunks``' store,
-    executor, collect): ``(results or None, grid_shape, engine attributes)``."""
-    if cfg.method == "exact" and cfg.network is not None:
-        results, shape = exact_network.run_sweep_results(cfg, progress=progress, **kw)
-        return results, shape, {"dt": float("nan"), "max_events": cfg.max_events}
+def run_results(cfg: Config, progress=None, **kw):
+    """Every run of ``cfg`` through its engine, chunk by chunk, without building a cube
+    (``kw``: ``map_chunks``' store, executor, collect): ``(results or None, grid_shape,
+    engine attributes)``; results are the per-run fields as numpy arrays."""
     if cfg.method == "exact":
+        # No time step: dt is recorded as NaN (the key stays, so every cube has the same
+        # attributes); max_events bounds the switches per cycle.
+        attrs = {"dt": float("nan"), "max_events": cfg.max_events}
+        if cfg.network is not None:
+            return (*exact_network.run_sweep_results(cfg, progress=progress, **kw), attrs)
         grid, shape, n_cycles = exact.pair_rows(cfg)
         results = exact.run_chunks(grid, n_cycles, chunk_size=cfg.chunk_size, progress=progress,
                                    **kw)  # fmt: skip
-        # No time step: dt is recorded as NaN (the key stays, so every cube has the same
-        # attributes); max_events bounds the switches per cycle.
-        return results, shape, {"dt": float("nan"), "max_events": cfg.max_events}
+        return results, shape, attrs
     rows = simulate.pair_rows if cfg.network is None else simulate.network_rows
     grid, shape = rows(cfg)
     ref = 0 if cfg.network is None else cfg.network.ref
@@ -62,7 +63,7 @@ def run_sweep(
     """
     t0 = time.perf_counter()
     kw = {"store": store, "executor": _executor(cfg, executor)}
-    results, shape, extra = _compute(cfg, progress, **kw)
+    results, shape, extra = run_results(cfg, progress, **kw)
     extra["executor"] = cfg.executor
     if store is not None:
         extra["resumed_chunks"] = len(store.done_before)
@@ -88,7 +89,7 @@ def write_sweep(
     the assembly (``io.write_store_cube``). ``argv``: the command for the file's history."""
     t0 = time.perf_counter()
     kw = {"store": store, "executor": _executor(cfg, executor), "collect": False}
-    _, _, extra = _compute(cfg, progress, **kw)
+    _, _, extra = run_results(cfg, progress, **kw)
     extra.update({"executor": cfg.executor, "resumed_chunks": len(store.done_before),
                   "wall_time_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
     return io.write_store_cube(cfg, store, out, extra, check=check, argv=argv)

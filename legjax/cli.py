@@ -190,10 +190,20 @@ def _load(args, default_out=lambda p: p):
     import legjax
 
     cfg = _config(args)
-    out = Path(args.output or default_out(Path(cfg.path)))
-    if out.is_dir():
-        raise legjax.ConfigError(f"output path {out} is a directory")
+    out = _output(Path(args.output or default_out(Path(cfg.path))), legjax.ConfigError)
     return cfg, out
+
+
+def _output(out: Path, error) -> Path:
+    """``out``, checked: a ``.zarr`` path (a store: a folder) needs the zarr extra (one line
+    if it is missing, before any work); any other path must not be a folder."""
+    from legjax.cube import zarrstore
+
+    if zarrstore.is_zarr(out):
+        zarrstore.require_zarr()
+    elif out.is_dir():
+        raise error(f"output path {out} is a directory")
+    return out
 
 
 def _config(args):
@@ -252,9 +262,7 @@ def _chart(args) -> int:
     from legjax.theory import chart
 
     cfg = chart.load_chart_config(args.config, args.overrides)
-    out = Path(args.output or cfg.path)
-    if out.is_dir():
-        raise chart.ConfigError(f"output path {out} is a directory")
+    out = _output(Path(args.output or cfg.path), chart.ConfigError)
     with output_lock(out):
         remove_stale_temp(out)
         if _up_to_date(out, ("chart", "chart", _chart_hash(cfg.toml())), args.overwrite):
@@ -290,10 +298,10 @@ def _chart_hash(text: str) -> str:
 def _identity(path: Path) -> tuple[str, str, str] | None:
     """``(kind, method, config hash)`` of the legjax file at ``path`` (kind "sweep",
     "theory" or "chart"), None if it is no readable legjax cube or chart."""
-    import xarray as xr
+    from legjax.cube import io
 
     try:
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
+        with io.open_lazy(path) as ds:
             attrs = dict(ds.attrs)
     except (OSError, ValueError):
         return None
@@ -307,13 +315,17 @@ def _identity(path: Path) -> tuple[str, str, str] | None:
 
 def _up_to_date(out: Path, mine: tuple[str, str, str], overwrite: bool) -> bool:
     """True if ``out`` already holds this verb's result (same kind, method and config hash);
-    False if there is nothing to keep (no file, or ``overwrite``); raises ``ConfigError``
-    (one line naming ``--overwrite``, the file untouched) for anything else."""
+    False if there is nothing to keep (no file, or ``overwrite``) or ``out`` is a partial zarr
+    sweep store of this config (to resume); raises ``ConfigError`` (one line naming
+    ``--overwrite``, the file untouched) for anything else."""
     from legjax.config import ConfigError
+    from legjax.cube import zarrstore
 
     if overwrite or not out.exists():
         return False
     theirs = _identity(out)
+    if theirs == mine and zarrstore.is_zarr(out) and zarrstore.is_partial(out):
+        return False  # a zarr sweep killed or stopped part way: resume it
     if theirs == mine:
         print(f"{out} is up to date (it holds this config's {mine[0]} ({mine[1]}), hash "
               f"{mine[2][:12]}); --overwrite recomputes it")  # fmt: skip
@@ -359,18 +371,20 @@ def _reproduce(args) -> int:
 
 
 def _sweep(args) -> int:
-    from legjax.cube import reduce
+    from legjax.cube import io, reduce, zarrstore
     from legjax.cube.store import SweepStore, output_lock, remove_stale_temp
     from legjax.sweep import write_sweep
 
     cfg, out = _load(args)
+    args.out_path = out  # for the interrupt message
     if args.dry_run:
         return _dry_run(cfg, out)
     with output_lock(out):
         remove_stale_temp(out)  # of a killed run: we hold the lock, nobody else writes them
         if _up_to_date(out, ("sweep", cfg.method, cfg.hash()), args.overwrite):
             return 0
-        store = SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)
+        kind = zarrstore.ZarrSweepStore if zarrstore.is_zarr(out) else SweepStore
+        store = kind(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)
         _check_disk(cfg, out, store)
         if store.done_before:
             note = (f" (chunk size {store.chunk_size} from the sweep directory, not "
@@ -400,9 +414,7 @@ def _sweep(args) -> int:
         f", {legs * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
     print(f"wrote {out}: {runs} runs x {legs} legs x {steps} steps ({what}: {shown}) "
           f"in {wall:.1f} s{rate}")  # fmt: skip
-    import xarray as xr
-
-    with xr.open_dataset(out, engine="h5netcdf") as ds:  # lazily: only clusters is read
+    with io.open_lazy(out) as ds:  # lazily: only clusters is read
         for line in multistable(ds):
             print(line)
     return 0
@@ -528,10 +540,13 @@ def _check_disk(cfg, out: Path, store) -> None:
     """Refuse (one line, with the figures) a sweep whose chunk files and cube cannot fit on
     the free disk; finished chunks of a resumed sweep are already paid for."""
     from legjax.config import ConfigError
+    from legjax.cube.store import SweepStore
     from legjax.sweep import estimate
 
     est = estimate(cfg)
     left = 1 - len(store.done_before) / max(store.n_chunks, 1)
+    if not isinstance(store, SweepStore):  # a zarr store: no chunk files, the cube grows
+        est = est._replace(cube=int(est.cube * left), chunks=0)
     need, free = est.cube + int(est.chunks * left), _free_disk(out)
     if need > free:
         raise ConfigError(
@@ -611,6 +626,10 @@ def _info(args) -> int:
         if name in ds.coords:
             print(f"  {name}: {_dim_values(ds, name)}")
     print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
+    from legjax.cube.zarrstore import status_line
+
+    if status_line(ds):
+        print(status_line(ds))
     if "status" in ds:
         print("status: " + _status_counts(ds["status"]))
     for line in multistable(ds):
@@ -774,6 +793,11 @@ def _main(argv: list[str]) -> int:
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
         kept = " (finished chunks are kept in OUT.parts/: rerun the same command to resume)"
+        out = str(getattr(args, "out_path", ""))
+        if args.verb == "sweep" and out.lower().endswith(".zarr"):
+            print(f"legjax: interrupted; {out} holds the finished chunks (done = 1): rerun "
+                  "the same command to resume", file=sys.stderr)  # fmt: skip
+            return 130
         print(f"legjax: interrupted; no cube was written{kept if args.verb == 'sweep' else ''}",
               file=sys.stderr)  # fmt: skip
         return 130

@@ -29,10 +29,8 @@ def run_results(cfg: Config, progress=None, **kw):
     """Every run of ``cfg`` through its engine, chunk by chunk, without building a cube
     (``kw``: ``map_chunks``' store, executor, collect): ``(results or None, grid_shape,
     engine attributes)``; results are the per-run fields as numpy arrays."""
+    attrs = engine_attrs(cfg)
     if cfg.method == "exact":
-        # No time step: dt is recorded as NaN (the key stays, so every cube has the same
-        # attributes); max_events bounds the switches per cycle.
-        attrs = {"dt": float("nan"), "max_events": cfg.max_events}
         if cfg.network is not None:
             return (*exact_network.run_sweep_results(cfg, progress=progress, **kw), attrs)
         grid, shape, n_cycles = exact.pair_rows(cfg)
@@ -46,7 +44,16 @@ def run_results(cfg: Config, progress=None, **kw):
         grid, n_transient=cfg.n_transient, n_window=cfg.n_window, chunk_size=cfg.chunk_size,
         ref=ref, progress=progress, **kw,
     )  # fmt: skip
-    return results, shape, {}
+    return results, shape, attrs
+
+
+def engine_attrs(cfg: Config) -> dict:
+    """The cube attributes the engine adds: for exact sweeps, ``dt`` recorded as NaN (no
+    time step; the key stays, so every cube has the same attributes) and ``max_events``
+    (the bound on switches per cycle); none for Euler."""
+    if cfg.method == "exact":
+        return {"dt": float("nan"), "max_events": cfg.max_events}
+    return {}
 
 
 @float64
@@ -86,12 +93,23 @@ def write_sweep(
     to ``out`` region by region (``io.write_store_cube``): memory stays bounded by the chunk
     size whatever the grid. Returns the path written and the count of each run status
     (``reduce.STATUS``) over every (run, leg). ``check()`` is called between regions of
-    the assembly (``io.write_store_cube``). ``argv``: the command for the file's history."""
+    the assembly (``io.write_store_cube``). ``argv``: the command for the file's history.
+
+    A ``legjax.cube.zarrstore.ZarrSweepStore`` is the cube itself: it is created (the whole
+    schema) before the first run, each chunk lands in its region as it finishes, and nothing
+    is assembled at the end (``out`` is its path)."""
     t0 = time.perf_counter()
     kw = {"store": store, "executor": _executor(cfg, executor), "collect": False}
+    grows = hasattr(store, "finish")  # a zarr store: written in place
+    if grows:
+        store.create({**engine_attrs(cfg), "executor": cfg.executor,
+                      "resumed_chunks": len(store.done_before), "wall_time_s": float("nan")},
+                     argv=argv)  # fmt: skip
     _, _, extra = run_results(cfg, progress, **kw)
     extra.update({"executor": cfg.executor, "resumed_chunks": len(store.done_before),
                   "wall_time_s": round(time.perf_counter() - t0, 3)})  # fmt: skip
+    if grows:
+        return store.finish(extra, argv=argv)
     return io.write_store_cube(cfg, store, out, extra, check=check, argv=argv)
 
 

@@ -400,8 +400,13 @@ def write_cube(ds: xr.Dataset, path: str | os.PathLike, *, argv: list[str] | Non
     partial cube; the file honours the umask).
 
     The file gets the CF-1.11 metadata of ``legjax.cube.cf`` and a ``history`` line naming
-    ``argv`` (default ``sys.argv``: the command that made it)."""
+    ``argv`` (default ``sys.argv``: the command that made it). A ``.zarr`` path writes a zarr
+    store instead (``legjax.cube.zarrstore.write_zarr``; needs the zarr extra)."""
     path = Path(path)
+    if path.suffix.lower() == ".zarr":
+        from legjax.cube import zarrstore
+
+        return zarrstore.write_zarr(ds, path, argv=argv)
     path.parent.mkdir(parents=True, exist_ok=True)
     ds = cf.annotate(ds, argv)
     with atomic_path(path) as tmp:
@@ -413,14 +418,32 @@ class CubeError(ValueError):
     """A file that cannot be read as a legjax cube."""
 
 
-def open_cube(path: str | os.PathLike) -> xr.Dataset:
-    """Open a cube (or any legjax NetCDF file) as an ``xarray.Dataset``, loaded into memory
-    so the file is not held open."""
+def open_lazy(path: str | os.PathLike) -> xr.Dataset:
+    """Open a cube (NetCDF4, or a zarr store for a ``.zarr`` path) lazily: nothing is read
+    until used; close it (``with``) when done. ``open_cube`` loads it instead."""
     path = Path(path)
-    if not path.is_file():
+    zarr = path.suffix.lower() == ".zarr"
+    if not (path.is_dir() if zarr else path.is_file()):
         raise FileNotFoundError(f"no such cube: {path}")
     try:
-        with xr.open_dataset(path, engine=ENGINE) as ds:
+        if zarr:
+            from legjax.cube import zarrstore
+
+            return zarrstore.open_zarr(path)
+        return xr.open_dataset(path, engine=ENGINE)
+    except CubeError:
+        raise
+    except (OSError, ValueError, KeyError) as e:
+        kind = "zarr store" if zarr else "NetCDF4 cube"
+        raise CubeError(f"{path} is not a readable {kind} ({type(e).__name__}: {e})") from e
+
+
+def open_cube(path: str | os.PathLike) -> xr.Dataset:
+    """Open a cube (or any legjax NetCDF file, or a ``.zarr`` store: its suffix decides) as an
+    ``xarray.Dataset``, loaded into memory so the file is not held open. A zarr sweep store
+    that is still growing opens too: ``done`` marks its finished chunks (``docs/cube.md``)."""
+    with open_lazy(path) as ds:
+        try:
             return ds.load()
-    except (OSError, ValueError) as e:
-        raise CubeError(f"{path} is not a readable NetCDF4 cube ({type(e).__name__}: {e})") from e
+        except (OSError, ValueError, KeyError) as e:
+            raise CubeError(f"{path} is not a readable cube ({type(e).__name__}: {e})") from e

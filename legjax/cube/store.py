@@ -90,12 +90,15 @@ def output_lock(out: str | os.PathLike):
 
 def remove_stale_temp(out: str | os.PathLike) -> None:
     """Delete the temporary files a killed writer of ``out`` left (``.OUT.*.tmp`` beside it,
-    ``.*.tmp`` in its sweep directory). Call only while holding ``output_lock(out)``: then no
-    other process is writing them."""
+    ``.*.tmp`` in its sweep directory; folders of a zarr store's). Call only while holding
+    ``output_lock(out)``: then no other process is writing them."""
     out = Path(out)
     for tmp in [*out.parent.glob(f".{glob.escape(out.name)}.*.tmp"),
                 *parts_dir(out).glob(".*.tmp")]:  # fmt: skip
-        tmp.unlink(missing_ok=True)
+        if tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
 
 
 def _atomic(path: Path, write) -> None:

@@ -7,7 +7,7 @@ chunk's per-run rows are written into their region, then the densities of every 
 runs are now all finished, then ``done[k] = 1``: so any reader (``xarray.open_zarr``) sees,
 at any time, whole results for the chunks marked done and NaN densities for slices not yet
 finished. Rerunning the same command resumes: chunks marked done are skipped. A kill at any
-instant loses at most the chunk being written: zarr (>= 3.1) writes each of its chunk files to
+instant loses at most the chunk being written: zarr (>= 3.1.3) writes each of its chunk files to
 a temporary name and renames it, and a chunk is marked done only after all its writes, so it
 is simply redone. The store is zarr format 2 with consolidated metadata (the format every
 zarr reader understands).
@@ -165,7 +165,7 @@ def _skeleton(cfg, n_chunks: int, chunk_size: int, extra_attrs, argv) -> xr.Data
         "comment": "chunk k holds the runs [k * chunk_size, min((k + 1) * chunk_size, "
                    f"n_runs)), flat in C order over ({', '.join(lay.run_dims)})",
     }  # fmt: skip
-    data["done"] = ("chunk", da.zeros(n_chunks, "i1", chunks=min(n_chunks, DONE_CHUNK)),
+    data["done"] = ("chunk", da.zeros(n_chunks, dtype="i1", chunks=min(n_chunks, DONE_CHUNK)),
                     done_attrs)  # fmt: skip
     ds = xr.Dataset({**data, **io._static_vars(cfg)}, coords=io._coords(cfg))
     ds.attrs.update(io._attrs(cfg, extra_attrs))

@@ -558,16 +558,21 @@ def _check_disk(cfg, out: Path, store) -> None:
 
 def _dry_run(cfg, out: Path) -> int:
     """``legjax sweep --dry-run``: the plan, disk and memory estimates; nothing written."""
+    from legjax.cube import zarrstore
     from legjax.sweep import estimate
 
     est = estimate(cfg)
     free = _free_disk(out)
-    need = est.cube + est.chunks
+    zarr = zarrstore.is_zarr(out)
+    need = est.cube + (0 if zarr else est.chunks)
     fits = "fits" if need <= free else "does NOT fit: the sweep would be refused"
     print(f"{out}: {est.runs:,} runs ({' x '.join(map(str, cfg.grid_shape))}) in "
           f"{est.n_chunks:,} chunks of {est.chunk_size:,}")  # fmt: skip
-    print(f"disk: cube {_size(est.cube)} + chunk files {_size(est.chunks)} (removed once the "
-          f"cube is written) = {_size(need)}; free {_size(free)}: {fits}")  # fmt: skip
+    if zarr:  # the store is the cube, written in place (uncompressed size: an upper bound)
+        print(f"disk: store {_size(est.cube)} (no chunk files); free {_size(free)}: {fits}")
+    else:
+        print(f"disk: cube {_size(est.cube)} + chunk files {_size(est.chunks)} (removed once "
+              f"the cube is written) = {_size(need)}; free {_size(free)}: {fits}")  # fmt: skip
     print(f"memory: peak about {_size(est.memory)} (run.max_memory "
           f"{cfg.max_memory / 2**20:.0f} MiB sizes the chunks)")  # fmt: skip
     if cfg.method == "euler":
@@ -578,8 +583,13 @@ def _dry_run(cfg, out: Path) -> int:
               "logs its own estimate after its first chunk)")  # fmt: skip
     if out.exists():
         same = _identity(out) == ("sweep", cfg.method, cfg.hash())
-        print(f"output: {out} " + ("holds this sweep already: it is up to date" if same else
-              "holds something else: the sweep would be refused without --overwrite"))  # fmt: skip
+        if same and zarr and zarrstore.is_partial(out):
+            print(f"output: {out} holds this sweep part way: the sweep would resume it")
+        elif same:
+            print(f"output: {out} holds this sweep already: it is up to date")
+        else:
+            print(f"output: {out} holds something else: the sweep would be refused without "
+                  "--overwrite")  # fmt: skip
     print("dry run: nothing was written")
     return 0
 

@@ -62,9 +62,9 @@ def open_zarr(path: str | os.PathLike) -> xr.Dataset:
     objects (zarr reads numpy ``StringDType``), as the NetCDF reader gives them."""
     require_zarr()
     ds = xr.open_zarr(path, consolidated=True)
-    for name in ds.coords:
+    for name in list(ds.variables):
         if ds[name].dtype.kind == "T":
-            ds = ds.assign_coords({name: ds[name].astype(object)})
+            ds[name] = ds[name].astype(object)
     return ds
 
 

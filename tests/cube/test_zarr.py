@@ -34,6 +34,16 @@ window = WINDOW
 chunk_size = 6
 """
 
+CHART = """
+[chart]
+mechanism = 1
+vbar = [0.5, 0.9]
+alpha = [-0.5, -0.2]
+nx = 11
+n_max = 10
+workers = 1
+"""
+
 # attributes that say when and how fast a file was made, not what it holds
 WHEN = {"created", "history", "wall_time_s"}
 
@@ -115,7 +125,8 @@ def test_complete_store_is_up_to_date_another_config_is_refused(pair, tmp_path, 
     """Bug class: the rules of tests/test_safety.py broken for stores: a complete store of
     this config is up to date; one of another config is refused in one line naming
     --overwrite (the store untouched) and replaced with it; a NetCDF cube's theory as
-    .zarr is written (the same writer) and reads back equal to the NetCDF theory cube."""
+    .zarr, and a chart's, are written (the same writer) and read back equal to the NetCDF
+    ones (string labels as ``str``)."""
     q, _, zr = pair
     capsys.readouterr()
     assert cli.main(["sweep", str(q), "-o", str(zr), "-q"]) == 0
@@ -135,6 +146,13 @@ def test_complete_store_is_up_to_date_another_config_is_refused(pair, tmp_path, 
     assert "up to date" in capsys.readouterr().out
     assert cli.main(["sweep", str(q), "-o", str(th_z), "-q"]) == 2  # a theory store
     assert "theory (theory" in capsys.readouterr().err
+    ch = tmp_path / "c.toml"
+    ch.write_text(CHART)
+    for out in ("c.zarr", "c.nc"):
+        assert cli.main(["chart", str(ch), "-o", str(tmp_path / out), "-q"]) == 0
+    a, b = legjax.open_cube(tmp_path / "c.zarr"), legjax.open_cube(tmp_path / "c.nc")
+    _same_values(a, b)
+    assert a["signatures"].dtype == b["signatures"].dtype == object
 
 
 def test_without_zarr_a_zarr_output_is_one_line(tmp_path, capsys, monkeypatch):

@@ -636,12 +636,14 @@ def _info(args) -> int:
         if name in ds.coords:
             print(f"  {name}: {_dim_values(ds, name)}")
     print("variables: " + ", ".join(f"{k}{tuple(ds[k].dims)}" for k in ds.data_vars))
-    from legjax.cube.zarrstore import status_line
+    from legjax.cube import zarrstore
 
-    if status_line(ds):
-        print(status_line(ds))
-    if "status" in ds:
-        print("status: " + _status_counts(ds["status"]))
+    status = ds["status"] if "status" in ds else None
+    if zarrstore.status_line(ds):
+        print(zarrstore.status_line(ds))
+        status = status.where(zarrstore.run_mask(ds))  # runs not done yet are not counted
+    if status is not None:
+        print("status: " + _status_counts(status))
     for line in multistable(ds):
         print(line)
     for k, v in ds.attrs.items():

@@ -199,6 +199,8 @@ class ZarrSweepStore:
         self.lay = io.layout(cfg)
         if overwrite and self.path.is_dir():
             shutil.rmtree(self.path)
+        elif overwrite and self.path.exists():
+            self.path.unlink()
         self.chunk_size, self.resumed_from, self._done = int(chunk_size), None, set()
         if self.path.exists():
             with open_zarr(self.path) as ds:
@@ -317,8 +319,22 @@ class ZarrSweepStore:
             counts += np.bincount(v, minlength=len(reduce.STATUS))
         return self.path, counts
 
+    def assemble(self):
+        """Not available: the store holds the cube's variables, not the engine's per-run
+        results (``sweep.run_sweep`` with a store needs a ``SweepStore``)."""
+        raise TypeError(f"{self.path} is a zarr cube, not a chunk store: use sweep.write_sweep")
+
     def remove(self) -> None:
         """Nothing to remove: the store is the cube (``SweepStore.remove`` deletes chunks)."""
+
+
+def run_mask(ds: xr.Dataset) -> xr.DataArray:
+    """True for the runs of the chunks marked done, over the run dims (those of ``chatter``),
+    for a zarr sweep store opened with ``open_zarr`` / ``open_cube``."""
+    done = ds["done"]
+    m, n = int(done.attrs["chunk_size"]), int(done.attrs["n_runs"])
+    flat = np.repeat(done.values.astype(bool), m)[:n]
+    return xr.DataArray(flat.reshape(ds["chatter"].shape), dims=ds["chatter"].dims)
 
 
 def status_line(ds: xr.Dataset) -> str | None:

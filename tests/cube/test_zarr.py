@@ -222,7 +222,8 @@ def test_kill_after_the_first_chunk_then_rerun_equals_a_one_shot_run(tmp_path, c
     that differs from an uninterrupted one. A real `legjax sweep -o q.zarr` is SIGKILLed as
     soon as a reader sees its first chunk done; the partial store opens, with the runs of
     done chunks equal to the uninterrupted in-memory run (``sweep.run_sweep``, assembled by
-    ``io.make_cube``) and every density that of all its runs or NaN; the rerun resumes
+    ``io.make_cube``) and every density that of all its runs or NaN, and info counts the
+    statuses of those runs only (not the 0 fill of the others); the rerun resumes
     (never "up to date") and ends equal to the in-memory run in every value and coordinate."""
     q = _cfg(tmp_path, window=600.0)
     out = tmp_path / "q.zarr"
@@ -253,6 +254,13 @@ def test_kill_after_the_first_chunk_then_rerun_equals_a_one_shot_run(tmp_path, c
     for j in range(len(dens)):
         assert np.isnan(dens[j]).all() or np.array_equal(dens[j], want[j], equal_nan=True), j
     capsys.readouterr()
+    assert cli.main(["info", str(out)]) == 0  # counts the statuses of finished runs only
+    info = capsys.readouterr().out
+    mine = np.concatenate([ref["status"].values.ravel()[k * 6 : (k + 1) * 6] for k in done])
+    counts = np.bincount(mine, minlength=len(reduce.STATUS))
+    assert f"chunks done: {len(done)} of 10 (partial" in info
+    shown = ", ".join(f"{n} {c}" for n, c in zip(reduce.STATUS, counts, strict=True))
+    assert f"status: {shown}" in info
     assert cli.main(["sweep", str(q), "-o", str(out)]) == 0
     captured = capsys.readouterr()
     assert "up to date" not in captured.out and "resuming" in captured.err

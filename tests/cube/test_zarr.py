@@ -171,29 +171,37 @@ def test_without_zarr_a_zarr_output_is_one_line(tmp_path, capsys, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["q.toml", "y.zarr"]
 
 
-def _synthetic(rows: int, seed: int) -> dict[str, np.ndarray]:
-    """Engine results of ``rows`` pair runs with random phases (some undefined)."""
+def _synthetic(rows: int, legs: int, seed: int) -> dict[str, np.ndarray]:
+    """Engine results of ``rows`` runs of ``legs`` legs with random phases and cycle counts
+    (so some phases are undefined)."""
     rng = np.random.default_rng(seed)
-    phase = rng.uniform(0, 1, (rows, 1))
-    cycles = rng.integers(0, 3, (rows, 1)).astype("i8")
-    return {"phase": phase, "resultant": rng.uniform(0, 1, (rows, 1)), "cycles": cycles,
-            "undefined": np.zeros((rows, 1), "i8"), "chatter": np.zeros(rows, "i8"),
-            "x": np.zeros((rows, 2))}  # fmt: skip
+    phased = (rows, legs - 1)
+    return {"phase": rng.uniform(0, 1, phased), "resultant": rng.uniform(0, 1, phased),
+            "cycles": rng.integers(0, 3, phased), "undefined": np.zeros(phased, "i8"),
+            "chatter": np.zeros(rows, "i8"), "x": np.zeros((rows, legs))}  # fmt: skip
 
 
-@pytest.mark.parametrize("chunk_size", [3, 10])
-def test_store_densities_appear_exactly_when_their_slices_are_done(tmp_path, chunk_size):
+NET = {"preset": "custom", "legs": ["front", "middle", "hind"], "reference": "hind",
+       "couplings": [{"mechanism": 1, "from": "hind", "to": "middle", "alpha": -0.6},
+                     {"mechanism": 2, "from": "middle", "to": "front", "alpha": 0.25}]}  # fmt: skip
+
+
+@pytest.mark.parametrize("net, chunk_size", [(False, 3), (False, 10), (True, 4)])
+def test_store_densities_appear_exactly_when_their_slices_are_done(tmp_path, net, chunk_size):
     """Bug class: a slice's density written from part of its runs, never written, or written
-    into another slice, when chunks straddle slices (7 runs per slice: chunks of 3 split
-    every slice over 3 chunks; of 10, slices over 2) and finish in any order (a Dask
-    executor's). Chunks of synthetic results are written in a shuffled order; after each,
-    every slice all of whose chunks are done must hold the density of all its runs at once
-    (``io.make_cube`` on the whole result, the reference), every other slice NaN."""
-    grid = {"vbar": [0.5, 0.7, 0.9], "alpha": [-0.6], "ic": {"num": 7}}
-    cfg = config.from_dict({"sweep": grid, "run": {"chunk_size": chunk_size}})
+    into another slice, when chunks straddle slices (7 runs per pair slice: chunks of 3 split
+    every slice over 3 chunks, of 10 over 2; a network's 6 runs per slice in chunks of 4) and
+    finish in any order (a Dask executor's). Chunks of synthetic results are written in a
+    shuffled order; after each, every slice all of whose chunks are done must hold the
+    density of all its runs at once (``io.make_cube`` on the whole result, the reference),
+    every other slice NaN; the finished store equals the reference in every variable."""
+    ic = {"num": 6} if net else {"num": 7, "start": ["retraction"]}
+    grid = {"vbar": [0.5, 0.7, 0.9], "alpha": [-0.6], "ic": ic}
+    cfg = config.from_dict({"sweep": grid, "run": {"chunk_size": chunk_size},
+                            **({"network": NET} if net else {})})  # fmt: skip
     store = zarrstore.ZarrSweepStore(tmp_path / "s.zarr", cfg, cfg.n_runs, chunk_size)
     store.create()
-    results = _synthetic(cfg.n_runs, 5)
+    results = _synthetic(cfg.n_runs, 3 if net else 2, 5)
     ref = io.make_cube(cfg, results, cfg.grid_shape)
     n_ic = cfg.grid_shape[-1]
     order = np.random.default_rng(1).permutation(store.n_chunks)
@@ -201,10 +209,11 @@ def test_store_densities_appear_exactly_when_their_slices_are_done(tmp_path, chu
         lo, hi = store.bounds(k)
         store.write(int(k), {f: a[lo:hi] for f, a in results.items()})
         done = set(order[: i + 1].tolist())
-        ds = legjax.open_cube(store.path)
-        dens = ds["density"].values.reshape(-1, ds.sizes["phi"])
-        want = ref["density"].values.reshape(-1, ds.sizes["phi"])
-        for j in range(len(dens)):
+        n_slices = cfg.n_runs // n_ic
+        with zarrstore.open_zarr(store.path) as ds:  # as a reader would, while it grows
+            dens = ds["density"].values.reshape(n_slices, -1)
+        want = ref["density"].values.reshape(n_slices, -1)
+        for j in range(n_slices):
             chunks = set(range(j * n_ic // chunk_size, ((j + 1) * n_ic - 1) // chunk_size + 1))
             if chunks <= done:
                 np.testing.assert_array_equal(dens[j], want[j], err_msg=f"slice {j}")

@@ -222,7 +222,7 @@ class ZarrSweepStore:
         self.done_before = sorted(self._done)
         self._group = None
 
-    def create(self, extra_attrs=None, argv=None) -> None:
+    def create(self, extra_attrs: dict | None = None, argv: list[str] | None = None) -> None:
         """Write the store's schema (``_skeleton``), unless it exists: the whole store is
         built in a temporary folder and renamed into place, so it is never half made."""
         if self.path.exists():

@@ -164,11 +164,24 @@ def _fl(q: Fraction) -> Fl:
 
 
 def fmax(x: Fl, y: Fl) -> Fl:
-    """An enclosure of max(x, y) that decides nothing (max of the values, max of the bounds)."""
+    """An enclosure of max(x, y) that decides nothing: the one that is the larger whatever
+    the exact values (its interval lies above the other's), else the max of the values with
+    the max of the bounds. The first case keeps the bound of a piece's end from growing with
+    every far-away root of a nearly flat form (M3's contracting iterates: a root with a huge
+    bound far below the probe made every later zero test Undecided)."""
+    if x.v - x.e >= y.v + y.e:
+        return x
+    if y.v - y.e >= x.v + x.e:
+        return y
     return Fl(max(x.v, y.v), max(x.e, y.e))
 
 
 def fmin(x: Fl, y: Fl) -> Fl:
+    """An enclosure of min(x, y), as ``fmax``."""
+    if x.v + x.e <= y.v - y.e:
+        return x
+    if y.v + y.e <= x.v - x.e:
+        return y
     return Fl(min(x.v, y.v), max(x.e, y.e))
 
 
@@ -336,6 +349,12 @@ class Oracle:
         # guarded: the roots (hi_form tuples) within the bounds of the nearest one; the
         # initial bound is a float input, its exact form the constant hi
         self.contest = [(0, None, None, lambda: Aff(hi, hi * 0), ())] if self.guarded else []
+        # guarded: the roots that may be the greatest below x* (the exact ``lo``), each with
+        # a thunk of its exact value; the initial bound is a float input, exact as it is
+        self.lo_c: list[tuple[Fl, Callable[[], Fraction]]] = (
+            [(lo, lambda: Fraction(lo.v))] if self.guarded else []
+        )
+        self.lo_floor = lo.v - lo.e if self.guarded else None  # max of their lower ends
 
     def sign(self, h: Aff) -> int:
         if self.guarded:
@@ -359,7 +378,7 @@ class Oracle:
     def _decide(self, h: Aff) -> int:
         self.n += 1
         if self.tie is not None and self.tie[0] == self.n and self.tie[4] == tuple(self.trace):
-            self.lo = fmax(self.lo, self.x)  # its root is x* itself
+            self._raise_lo(self.x, self.x_exact)  # its root is x* itself
             return 1 if h.b > 0 else -1
         try:
             return self._float_decide(h)
@@ -374,7 +393,8 @@ class Oracle:
         v = h.a + h.b * self.x
         sg = (1 if v > 0 else -1) if v != 0 else (h.b > 0) - (h.b < 0)
         if below:
-            self.lo = fmax(self.lo, r)
+            lazy = self._lazy()
+            self._raise_lo(r, lambda: -lazy().a / lazy().b)
         elif r is not None:
             gap, slack = r.v - self.hi.v, _SAFETY * (r.e + self.hi.e)
             if gap < -slack:  # clearly the nearest root so far
@@ -414,7 +434,7 @@ class Oracle:
         if he.b != 0:
             r = -he.a / he.b
             if r <= x:
-                self.lo = fmax(self.lo, _fl(r))
+                self._raise_lo(_fl(r), lambda: r)
             else:
                 self.settle()
                 if r < _root(self.contest[0]):
@@ -422,6 +442,20 @@ class Oracle:
                     self.contest = [self.hi_form]
         v = he.a + he.b * x
         return (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+
+    def _raise_lo(self, r: Fl, exact: Callable[[], Fraction]) -> None:
+        """lo = max(lo, r), keeping the candidates that may be the exact maximum (those
+        whose interval reaches the greatest lower end so far; pruned when read)."""
+        self.lo = fmax(self.lo, r)
+        if r.v + r.e >= self.lo_floor:
+            self.lo_c.append((r, exact))
+            self.lo_floor = max(self.lo_floor, r.v - r.e)
+
+    def exact_bounds(self) -> tuple[Fraction, Fraction]:
+        """The exact (lo, hi) of the piece so far: the interval of x0 around x* on which
+        every decision taken stays the same, as the exact computation has it."""
+        self.lo_c = [(c, f) for c, f in self.lo_c if c.v + c.e >= self.lo_floor]
+        return max(f() for _, f in self.lo_c), min(_root(c) for c in self.contest)
 
     def x_exact(self):
         """The exact probe point: the float itself at the first probe, else the exact root

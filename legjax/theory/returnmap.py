@@ -47,6 +47,11 @@ STARTS = ("retraction", "protraction")
 MICRO = 1e-12  # float pieces narrower than this are rounding artefacts (see _walk)
 TOL = 1e-12  # float tolerance of "equal" states and of convergence in the limit
 STATUS = ("finite", "limit", "periodic", "none")
+# how plain float inputs are computed: "guarded" (default) decides every branch as exact
+# arithmetic on the same floats does (guarded floats, ``Fraction`` fallback); "float" is the
+# plain float walk, tolerance-based and fast, whose branches can differ from the exact ones
+ARITHMETIC = ("guarded", "float")
+_GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)  # geometry()'s defaults
 
 
 def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> Geometry:
@@ -271,8 +276,11 @@ class _Chain:
 
 # Bounds of a state carried through cycles grow geometrically: the cancellation that makes
 # an exact cycle map contract (or keep) the state is invisible to error propagation. Above
-# this bound a guarded state is recomputed from the previous one by the exact cycle map.
-_REANCHOR = 2.0**-40
+# this bound a guarded state is recomputed from the previous one by the exact cycle map
+# (rounded). It sits far below TOL: with bounds near TOL (2**-40 ~ 1e-12) the tolerance
+# tests of a slowly converging M3 state were too close to call for many cycles in a row,
+# each one settled on the exact states (2-3x slower than re-anchoring every few cycles).
+_REANCHOR = 2.0**-50
 
 
 def _may_be_zero(d) -> bool:
@@ -299,13 +307,27 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
             return _may_be_zero(d) and exact_equal()
         return d <= (0 if exact else TOL)
 
+    def within(p: int, tol: float, d) -> bool:
+        """The delta ``d`` of the new state to the one p cycles back is <= ``tol``, as the
+        exact computation rounds it (``_delta``). Guarded floats: decided on the enclosure,
+        else on the exact states over the exact interval of the piece so far."""
+        if chain is None:
+            return d <= tol
+        try:
+            return d <= tol
+        except Undecided:
+            lo_x, hi_x = orc.exact_bounds()
+            k = len(states)
+            dx = chain.state(k) - chain.state(k - p)
+            return float(max(abs(dx.at(lo_x)), abs(dx.at(hi_x)))) <= tol
+
     def back(p: int, d=None) -> bool:
         """The new state (after k cycles) equals the one p cycles back: exactly for p = 1
         (Sigma^(l+1) = Sigma^l; plain floats: delta 0), to TOL for a period p >= 2 in every
         arithmetic (a periodic limit, as "limit" is for p = 1)."""
         d = _delta(new, states[-p], orc.lo, orc.hi) if d is None else d
         if p > 1:
-            return d <= TOL
+            return within(p, TOL, d)
         k = len(states)
         if chain is None:
             return d == 0
@@ -328,12 +350,12 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         if back(1, delta) or (not exact and delta <= TOL and prev_delta > 1e-9):
             status, n_it = "finite", k
             break
-        if detect and delta <= TOL:
+        if detect and within(1, TOL, delta):
             status, n_it = "limit", k
             break
         # a fixed point with a multiplier near -1 returns to within TOL of its state two
         # cycles back long before one cycle back: only a clear period-1 motion is periodic
-        if detect and delta > 1e-6:
+        if detect and not within(1, 1e-6, delta):
             p = next((p for p in range(2, min(8, len(states)) + 1) if back(p)), None)
             if p is not None:
                 status, n_it, q = "periodic", p, sum(onsets_hist[-p:])
@@ -435,11 +457,16 @@ def _walk_cached(kind, g: Geometry, prot: bool, n: int, detect: bool, max_events
 class PiecewiseMap:
     """A colored piecewise-linear map of start positions (Sigma^n, Sigma*, ...).
 
-    pieces: tuple of ``Piece`` in increasing x, covering [IPEP, IAEP].
+    pieces: tuple of ``Piece`` in increasing x, covering [IPEP, IAEP]. arithmetic: what
+    decided its branches: "exact" (``Fraction``), "guarded" (guarded floats), "exact
+    fallback" (float inputs, some comparison too close for floats: redone in rationals) or
+    "float" (plain tolerance-based floats, ``arithmetic="float"``).
     """
 
-    def __init__(self, pieces, g: Geometry, start: str, n: int | None):
+    def __init__(self, pieces, g: Geometry, start: str, n: int | None,
+                 arithmetic: str | None = None):  # fmt: skip
         self.pieces, self.geometry, self.start, self.n = pieces, g, start, n
+        self.arithmetic = arithmetic or _kind(g)
 
     @property
     def breakpoints(self) -> np.ndarray:
@@ -493,13 +520,62 @@ class PiecewiseMap:
         return f"PiecewiseMap({self.start}, n={self.n}, {len(self.pieces)} pieces)"
 
 
+def _kind(g: Geometry) -> str:
+    return {Fraction: "exact", Fl: "guarded"}.get(type(g.vbar), "float")
+
+
+def _decided(mechanism, vbar, alpha, geom: dict, arithmetic: str, walk: Callable):
+    """(geometry, pieces, arithmetic) of ``walk(geometry)``, its branches decided as exact
+    arithmetic on the same inputs decides them.
+
+    Fraction or Fl inputs, or ``arithmetic="float"``: computed as they are. Plain floats:
+    in guarded floats (``cycle.Fl``) from the same floats, and when a comparison is too close
+    to call in floats, again in ``Fraction(float)`` of every input (geometry keywords
+    included: every float is a dyadic rational); the pieces come back with float numbers.
+    """
+    if arithmetic not in ARITHMETIC:
+        raise ValueError(f"arithmetic must be one of {ARITHMETIC}, got {arithmetic!r}")
+    g = geometry(mechanism, vbar, alpha, **geom)  # validates; the float geometry returned
+    if arithmetic == "float" or type(g.vbar) is not float:
+        return g, walk(g), _kind(g)
+    full = {**_GEOM, **geom}
+    alphas = alpha if isinstance(alpha, tuple | list) else (alpha,)
+    for kind, name in ((Fl, "guarded"), (Fraction, "exact fallback")):
+        try:
+            ga = geometry(mechanism, kind(float(vbar)), tuple(kind(float(a)) for a in alphas),
+                          **{k: kind(float(v)) for k, v in full.items()})  # fmt: skip
+            return g, _as_floats(walk(ga)), name
+        except Undecided:
+            continue
+    raise AssertionError("exact arithmetic is never Undecided")
+
+
+def _as_floats(pieces) -> tuple[Piece, ...]:
+    """Pieces of a guarded or exact walk with the float numbers of a float walk."""
+
+    def aff(t):
+        return None if t is None else Aff(float(t.a), float(t.b))
+
+    return tuple(dataclasses.replace(
+        p, lo=float(p.lo), hi=float(p.hi), slope=float(p.slope), intercept=float(p.intercept),
+        onset_time=aff(p.onset_time), lo_form=None, exact=None) for p in pieces)  # fmt: skip
+
+
 def iterate(mechanism, vbar, alpha, start: str, n: int, *, max_events: int = 64,
-            max_pieces: int = 4096, **geom) -> PiecewiseMap:  # fmt: skip
+            max_pieces: int = 4096, arithmetic: str = "guarded",
+            **geom) -> PiecewiseMap:  # fmt: skip
     """Sigma^n (the state of L2 after n cycles of L1) for start color ``start``; colors of
     the intermediate cycles are interleaved exactly as in sect. 3 (each cycle applies Sigma_p
-    or Sigma_r according to the color reached). Geometry keywords: iaep, ipep, c, vp."""
-    g = geometry(mechanism, vbar, alpha, **geom)
-    return PiecewiseMap(_walk(g, _start(start), n, False, max_events, max_pieces), g, start, n)
+    or Sigma_r according to the color reached). Geometry keywords: iaep, ipep, c, vp.
+    Float inputs decide every branch as exact arithmetic does (``_decided``; ``arithmetic``
+    = "float" for the plain, tolerance-based float walk)."""
+    prot = _start(start)
+
+    def walk(g):
+        return _walk(g, prot, n, False, max_events, max_pieces)
+
+    g, pieces, how = _decided(mechanism, vbar, alpha, geom, arithmetic, walk)
+    return PiecewiseMap(pieces, g, start, n, how)
 
 
 def first_return(mechanism, vbar, alpha, start: str, **kw) -> PiecewiseMap:
@@ -560,12 +636,18 @@ class Asymptotic(PiecewiseMap):
 
 
 def asymptotic(mechanism, vbar, alpha, start: str, *, n_max: int = 400, max_events: int = 64,
-               max_pieces: int = 4096, **geom) -> Asymptotic:  # fmt: skip
+               max_pieces: int = 4096, arithmetic: str = "guarded",
+               **geom) -> Asymptotic:  # fmt: skip
     """Iterate until every piece is fixed (finite), converged to TOL (limit), periodic (period
-    <= 8) or ``n_max`` cycles have run."""
-    g = geometry(mechanism, vbar, alpha, **geom)
-    pieces = _walk(g, _start(start), n_max, True, max_events, max_pieces)
-    return Asymptotic(pieces, g, start, None)
+    <= 8) or ``n_max`` cycles have run. Float inputs decide every branch as exact arithmetic
+    does (``iterate``)."""
+    prot = _start(start)
+
+    def walk(g):
+        return _walk(g, prot, n_max, True, max_events, max_pieces)
+
+    g, pieces, how = _decided(mechanism, vbar, alpha, geom, arithmetic, walk)
+    return Asymptotic(pieces, g, start, None, how)
 
 
 def iterations(mechanism, vbar, alpha, start: str, **kw) -> Callable[[np.ndarray], np.ndarray]:

@@ -20,8 +20,15 @@ from legjax.config import Config, ConfigError
 from legjax.cube import reduce
 
 
-def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None) -> xr.Dataset:
-    """Theoretical p(phi*) for every (start, alpha, vbar) of ``cfg`` (``theory.density``)."""
+def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None, *,
+               arithmetic: str = "guarded") -> xr.Dataset:  # fmt: skip
+    """Theoretical p(phi*) for every (start, alpha, vbar) of ``cfg`` (``theory.density``).
+
+    Every branch is decided as exact arithmetic on the config's floats decides it (guarded
+    floats, a slice recomputed in rationals when a comparison is too close to call: variable
+    ``exact_fallback``); ``arithmetic="float"`` is the plain tolerance-based float walk
+    (faster, its branches can differ from the exact ones: attribute ``arithmetic``).
+    """
     if cfg.network is not None:  # the return maps follow one sender and one receiver
         raise ConfigError(
             f'legjax theory handles the pair preset only, not network.preset = "{cfg.preset}": '
@@ -32,12 +39,15 @@ def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None) 
     dens = np.zeros((*shape, nphi))
     names = ("atom_mass", "undefined_mass", "max_iterations", "pieces", "unconverged_mass")
     extra = {k: np.zeros(shape) for k in names}
+    fallback = np.zeros(shape, bool)
     geom = dict(iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c, vp=cfg.vp)
     t0, done, total = time.perf_counter(), 0, int(np.prod(shape))
     for i, start in enumerate(cfg.starts):
         for j, a in enumerate(cfg.alpha):
             for k, v in enumerate(cfg.vbar):
-                asym = theory.asymptotic(cfg.mechanism, float(v), float(a), start, **geom)
+                asym = theory.asymptotic(cfg.mechanism, float(v), float(a), start,
+                                         arithmetic=arithmetic, **geom)  # fmt: skip
+                fallback[i, j, k] = asym.arithmetic == "exact fallback"
                 d = asym.density()
                 dens[i, j, k] = d.binned(cfg.bin_width)
                 extra["atom_mass"][i, j, k] = d.atoms[:, 1].sum()
@@ -51,7 +61,15 @@ def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None) 
                 done += 1
                 if progress is not None:
                     progress(done, total)
-    return _cube(cfg, dens, extra, time.perf_counter() - t0)
+    ds = _cube(cfg, dens, extra, time.perf_counter() - t0)
+    ds["exact_fallback"] = (("start", "alpha", "vbar"), fallback,
+                            {"long_name": "slice recomputed in rationals (a float comparison "
+                             "too close to call)"})  # fmt: skip
+    ds.attrs["arithmetic"] = {
+        "guarded": "guarded floats, exact (Fraction) fallback: every branch as exact arithmetic",
+        "float": "plain floats, tolerance-based: branches may differ from exact arithmetic",
+    }[arithmetic]
+    return ds
 
 
 def _cube(cfg: Config, dens: np.ndarray, extra: dict, wall: float) -> xr.Dataset:

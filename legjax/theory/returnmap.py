@@ -39,6 +39,7 @@ from legjax.theory.cycle import (
     Oracle,
     Undecided,
     _fl,
+    _root,
     fmax,
     one_cycle,
 )
@@ -551,14 +552,23 @@ def _decided(mechanism, vbar, alpha, geom: dict, arithmetic: str, walk: Callable
 
 
 def _as_floats(pieces) -> tuple[Piece, ...]:
-    """Pieces of a guarded or exact walk with the float numbers of a float walk."""
+    """Pieces of a guarded or exact walk with the float numbers of a float walk. A guarded
+    breakpoint becomes its exact value rounded (the root of the form that ended the piece
+    before): within its error bound it may sit on the wrong side of a float start position
+    (often a round one such as -0.5), and ``index`` would give that start the wrong piece."""
 
     def aff(t):
         return None if t is None else Aff(float(t.a), float(t.b))
 
+    def end(v, form):
+        return float(_root(form)) if type(v) is Fl and v.e > 0 and form is not None else float(v)
+
+    los = [end(p.lo, p.lo_form) for p in pieces]
+    his = los[1:] + [float(pieces[-1].hi)]
     return tuple(dataclasses.replace(
-        p, lo=float(p.lo), hi=float(p.hi), slope=float(p.slope), intercept=float(p.intercept),
-        onset_time=aff(p.onset_time), lo_form=None, exact=None) for p in pieces)  # fmt: skip
+        p, lo=lo, hi=hi, slope=float(p.slope), intercept=float(p.intercept),
+        onset_time=aff(p.onset_time), lo_form=None, exact=None)
+        for p, lo, hi in zip(pieces, los, his, strict=True))  # fmt: skip
 
 
 def iterate(mechanism, vbar, alpha, start: str, n: int, *, max_events: int = 64,

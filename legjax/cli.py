@@ -302,7 +302,10 @@ def _identity(path: Path) -> tuple[str, str, str] | None:
     if "config_hash" not in attrs:
         return None
     method = str(attrs.get("method", "?"))
-    return ("theory" if method == "theory" else "sweep", method, str(attrs["config_hash"]))
+    if method == "theory" and not str(attrs.get("arithmetic", "")).startswith("guarded"):
+        method = "theory (float walk)"  # tolerance-based branches: never kept as up to date
+    return ("theory" if method.startswith("theory") else "sweep", method,
+            str(attrs["config_hash"]))  # fmt: skip
 
 
 def _up_to_date(out: Path, mine: tuple[str, str, str], overwrite: bool) -> bool:

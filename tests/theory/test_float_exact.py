@@ -151,3 +151,24 @@ def test_theory_cube_slices_are_the_exact_densities():
         want = _exact(1, v, -0.6, "retraction").density().binned(cfg.bin_width)
         got = ds["density"].isel(start=0, alpha=0, vbar=k).values
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_cli_does_not_keep_a_float_walk_theory_cube(tmp_path, capsys):
+    """A theory cube made by the tolerance walk (no ``arithmetic`` attribute: every cube
+    written before this fix) is not "up to date" for ``legjax theory``: it stops in one line
+    naming --overwrite instead of silently keeping the old numbers."""
+    import xarray as xr
+
+    from legjax import cli
+
+    out = tmp_path / "t.nc"
+    argv = ["theory", "configs/quickstart.toml", "-o", str(out), "-q", "--set", "sweep.vbar=[0.6]"]
+    assert cli.main(argv) == 0
+    assert cli.main(argv) == 0 and "up to date" in capsys.readouterr().out
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        old = ds.load()
+    del old.attrs["arithmetic"]
+    old.to_netcdf(out, engine="h5netcdf")
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "float walk" in err and "--overwrite" in err and err.count("\n") == 1

@@ -19,6 +19,8 @@ from legjax.theory.cycle import Fl, Undecided
 GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 X = np.linspace(-1, 1, 401)[1:-1]  # start positions off the ends
 BW = 0.0075  # the paper's bin width
+# the same speeds as values of the 400-point chart grid (0.4963, 0.4988, 0.5038 to 4 places)
+GRID400 = [float(np.linspace(0.01, 1.0, 400)[i]) for i in (196, 197, 199)]
 
 
 def _exact(mech, v, a, start, **kw):
@@ -44,13 +46,14 @@ def _assert_same(got, want):
     assert abs(dg.undefined - dw.undefined) < 1e-12
 
 
-@pytest.mark.parametrize("v", [0.4951, 0.4963, 0.4988, 0.5038])
+@pytest.mark.parametrize("v", [0.4951, 0.4963, 0.4988, 0.5038, *GRID400])
 def test_m1_identity_piece_reached_at_iteration_zero(v):
     """M1, alpha1 = -0.6, retraction starts: on [2 vbar - 1, IAEP] Sigma_r is the identity
     (the continuum of neutral fixed points, sect. 3), so l = 0 there (closed form), and every
-    piece equals the exact one. Bug caught: the tolerance walk declared "finite" when the
-    state jumped below TOL after a delta > 1e-9, and reported l = 4 on the identity piece at
-    vbar 0.4951 and 0.4963 (density off by ~23 per bin)."""
+    piece equals the exact one. Bug caught: the tolerance walk put the breakpoint 2 vbar - 1
+    an ulp-sized step below the exact one, so its probe took the left neighbour's branches
+    (s2 for a few cycles, then s3) and reported l = 4 on the identity piece at vbar 0.4951 and
+    0.4963 (density off by ~23 per bin), l = 2 and 3 at the grid values of 0.4963, 0.4988."""
     got = theory.asymptotic(1, v, -0.6, "retraction")
     _assert_same(got, _exact(1, v, -0.6, "retraction"))
     edge = 2 * v - 1
@@ -61,7 +64,7 @@ def test_m1_identity_piece_reached_at_iteration_zero(v):
 def test_m1_listed_points_are_ones_where_the_tolerance_walk_is_wrong():
     """The points above discriminate: the plain float walk (``arithmetic="float"``, the
     former default) gets them wrong, so the equality above is not a tautology."""
-    for v in (0.4951, 0.4963):
+    for v in (0.4951, 0.4963, *GRID400[:2]):
         fl = theory.asymptotic(1, v, -0.6, "retraction", arithmetic="float")
         assert _branches(fl) != _branches(_exact(1, v, -0.6, "retraction"))
 
@@ -77,10 +80,12 @@ def test_m3_listed_point():
 
 
 def test_m3_fig6_slice_where_the_float_cube_disagreed():
-    """M3, alpha3 = 0.5, vbar = 0.3, retraction starts (Fig. 6B's protocol): the float walk
-    called a contracting piece "finite" after 8 cycles (delta fell from > 1e-9 to < TOL in
-    one cycle, its rounding heuristic) where the exact state only converges ("limit", 81
-    cycles): its phases spread over bins instead of one atom, density off by 5 per bin."""
+    """M3, alpha3 = 0.5, vbar = 0.3, retraction starts (Fig. 6B's protocol): on the piece
+    [2 vbar - 1, -0.275) the float walk's state, converging to the PEP's corner, came within
+    its tie tolerance (64 eps) of it in cycle 8, took branch s1 instead of s2, and landed
+    2e-16 from its previous state, which its "finite after a jump" rule took for an exact
+    repeat ("finite", l = 8). The exact state only converges ("limit", 81 cycles): its
+    phases form one atom, not a spread over bins (density off by 5 per bin)."""
     _assert_same(theory.asymptotic(3, 0.3, 0.5, "retraction"), _exact(3, 0.3, 0.5, "retraction"))
 
 

@@ -34,8 +34,11 @@ from legjax.theory.returnmap import FixedSet, PiecewiseMap
 
 MECHANISMS = (1, 2, 3)
 EPS_STATE = 1e-3  # "within 1e-3": the convergence target of the cycle counts (state and phase)
+# a start "converges" to a stable point if it ends within this of it: after n_max = 400 cycles
+# every start of a point contracting by <= 0.95 a cycle is within 2 * 0.95^400 = 2.5e-9
+END_TOL = 1e-6
 FIELDS = {
-    "n_stable": "isolated stable fixed points of Sigma (both colours)",
+    "n_stable": "isolated stable fixed points of Sigma (both colours; ``local_class``)",
     "n_half_stable": "half-stable isolated fixed points and half-stable continuum edges",
     "n_unstable": "unstable isolated fixed points",
     "n_neutral": "neutral continua of fixed points",
@@ -43,11 +46,14 @@ FIELDS = {
     "neutral_p": "measure (fraction of D) of the neutral continua of protracting states",
     "funnel_r": "phase width (cycles) of the onsets on retracting neutral continua",
     "funnel_p": "phase width (cycles) of the onsets on protracting neutral continua",
-    "rate": "largest |multiplier| below 1 over the stable fixed points (NaN: none)",
+    "rate": "slowest contraction per cycle over the stable fixed points (NaN: none)",
     "multiplier": "signed multiplier of that fixed point (the slope of Sigma there)",
-    "phase": "relative phase phi* (cycles) of that fixed point's onset of L2",
+    "phase": "relative phase phi* (cycles) of that fixed point's onset of L2 (NaN: not 1:1)",
+    "steps": "onsets of L2 per L1 cycle at that fixed point (0: none or chatter)",
     "basin_stable": "fraction of starts (both colours) that converge to a stable fixed point",
     "basin_neutral": "fraction of starts that end on a neutral continuum",
+    "basin_periodic": "fraction of starts that end on a periodic orbit of period 2..8",
+    "period": "commonest period of those orbits (L1 cycles; 0: none)",
     "cycles_state": "max over the stable basin of cycles until |x - x*| <= 1e-3 for good",
     "cycles_phase": "max over the stable basin of cycles until |phi - phi*| <= 1e-3 for good",
 }
@@ -68,6 +74,7 @@ class Cell(NamedTuple):
     rate: float
     multiplier: float
     phase: float
+    steps: int
     sets: tuple[FixedSet, ...]
 
 
@@ -77,6 +84,8 @@ class Basin(NamedTuple):
 
     basin_stable: float
     basin_neutral: float
+    basin_periodic: float
+    period: int
     cycles_state: int
     cycles_phase: int
 
@@ -106,32 +115,86 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
     D, T1 = float(g.D), float(g.T1)
     iso = [s for s in sets if s.lo == s.hi]
     cont = [s for s in sets if s.lo < s.hi]
-    stable = [s for s in iso if s.classification == "stable"]
-    half = sum(s.classification == "half-stable" for s in iso)
+    local = {id(s): local_class(*_sides(s, g)) for s in iso}
+    stable = [s for s in iso if local[id(s)][0] == "stable"]
+    half = sum(local[id(s)][0] == "half-stable" for s in iso)
     half += sum(e[1] == "half-stable" for s in cont for e in s.edges)
     rate = mult = phase = math.nan
+    steps = 0
     if stable:
-        slow = max(stable, key=lambda s: max(abs(s.left), abs(s.right)))
-        mult = slow.left if abs(slow.left) >= abs(slow.right) else slow.right
-        rate, phase = abs(mult), _phase_at(maps[slow.protracting], slow.lo, T1)
+        slow = max(stable, key=lambda s: local[id(s)][1])
+        rate = local[id(slow)][1]
+        mult = max((m for m in (slow.left, slow.right) if m is not None), key=abs)
+        phase, steps = _onset_at(maps[slow.protracting], slow.lo, T1)
     width = {c: sum(s.hi - s.lo for s in cont if s.protracting == c) / D for c in (False, True)}
     funnel = {c: _union([iv for s in cont if s.protracting == c
                          for iv in _phases(maps[c], s.lo, s.hi, T1)])
               for c in (False, True)}  # fmt: skip
     return Cell(
         n_stable=len(stable), n_half_stable=int(half),
-        n_unstable=sum(s.classification == "unstable" for s in iso), n_neutral=len(cont),
+        n_unstable=sum(local[id(s)][0] == "unstable" for s in iso), n_neutral=len(cont),
         neutral_r=width[False], neutral_p=width[True], funnel_r=funnel[False],
-        funnel_p=funnel[True], rate=rate, multiplier=mult, phase=phase, sets=sets,
+        funnel_p=funnel[True], rate=rate, multiplier=mult, phase=phase, steps=steps, sets=sets,
     )  # fmt: skip
 
 
-def _phase_at(m: PiecewiseMap, x: float, T1: float) -> float:
-    """phi of the first onset of L2 in the cycle started at x (NaN: none, several, chatter)."""
+def _sides(s: FixedSet, g) -> tuple[float | None, float | None]:
+    """The one-sided multipliers of an isolated point; at IPEP or IAEP the side outside the
+    domain (None in ``theory.fixed_points``, as if the map jumped) is the inside one."""
+    lo, hi = float(min(g.ipep, g.iaep)), float(max(g.ipep, g.iaep))
+    left, right = s.left, s.right
+    if s.lo <= lo and left is None:
+        left = right
+    if s.hi >= hi and right is None:
+        right = left
+    return left, right
+
+
+def local_class(left: float | None, right: float | None) -> tuple[str, float]:
+    """(class, contraction per cycle) of an isolated fixed point from its one-sided
+    multipliers (None: Sigma jumps on that side).
+
+    Unlike ``theory.classify``, which reads |multipliers| only, this keeps the orientation: a
+    negative multiplier maps one side onto the other, so the point attracts iff the two-cycle
+    multiplier ``left * right`` is below 1 in size (rate: its square root), and a side with a
+    negative multiplier opposite a jump is thrown across the jump (not attracting). A positive
+    multiplier below 1 next to a jump attracts from its side only ("half-stable"). Mixed signs:
+    the negative side lands on the positive one, whose multiplier decides.
+    """
+    if left is None and right is None:
+        return "unstable", math.nan
+    if left is None or right is None:
+        m = right if left is None else left
+        if 0 <= m < 1:
+            return "half-stable", m
+        return ("neutral" if m == 1 else "unstable"), abs(m)
+    if left < 0 and right < 0:
+        r = math.sqrt(left * right)
+    elif left < 0 or right < 0:
+        r = max(left, right)  # the non-negative side, where every orbit ends
+    else:
+        r = max(left, right)
+        if min(left, right) == 1 and r == 1:
+            return "neutral", 1.0
+    if r < 1:
+        return "stable", r
+    return ("neutral" if r == 1 else "unstable"), r
+
+
+def _onset_at(m: PiecewiseMap, x: float, T1: float) -> tuple[float, int]:
+    """(phi of the first onset of L2, onsets of L2) in the cycle started at x; phi is NaN
+    where the cycle has no onset, several, or chatter (then onsets counts as 0)."""
     p = m.pieces[int(m.index(np.array([x]))[0])]
-    if p.onsets != 1 or p.chatter:
-        return math.nan
-    return float(np.mod(float(p.onset_time.at(Fraction(x))) / T1, 1.0))
+    chatter = p.chatter or any("chatter" in c for c in p.sequence)
+    if chatter:
+        return math.nan, 0
+    if p.onsets != 1:
+        return math.nan, p.onsets
+    return float(np.mod(float(p.onset_time.at(Fraction(x))) / T1, 1.0)), 1
+
+
+def _phase_at(m: PiecewiseMap, x: float, T1: float) -> float:
+    return _onset_at(m, x, T1)[0]
 
 
 def _phases(m: PiecewiseMap, lo: float, hi: float, T1: float) -> list[tuple[float, float]]:
@@ -193,8 +256,9 @@ def basin(couplings: dict[int, float], vbar, c: Cell | None = None, *, nx: int =
           n_max: int = 400, **geom) -> Basin:  # fmt: skip
     """Iterate the exact Sigma_r / Sigma_p in float64 from ``nx`` equally spaced positions of
     each colour (ends included) for ``n_max`` cycles; a start ends on a stable fixed point
-    (within 1e-9, same colour), on a neutral continuum (fixed to 1e-12 inside one) or elsewhere
-    (periodic, unconverged). ``c``: the point's ``cell`` (computed if None)."""
+    (within END_TOL, same colour), on a neutral continuum (fixed to 1e-12 inside one), on a
+    periodic orbit (period 2..8) or elsewhere (unconverged, chaotic). ``c``: the point's
+    ``cell`` (computed if None)."""
     mechs, alphas = _args(couplings)
     v = exact(vbar)
     c = cell(couplings, vbar, **geom) if c is None else c
@@ -214,15 +278,17 @@ def basin(couplings: dict[int, float], vbar, c: Cell | None = None, *, nx: int =
     X, P, PHI = np.array(xs), np.array(ps), np.array(phis)  # (n_max + 1, 2 nx), (n_max, 2 nx)
     at_stable = np.zeros(x.shape, bool)
     cyc_x, cyc_phi = np.full(x.shape, -1), np.full(x.shape, -1)
+    g = maps[False].geometry
     for s in c.sets:
-        if not (s.lo == s.hi and s.classification == "stable"):
+        if not (s.lo == s.hi and local_class(*_sides(s, g))[0] == "stable"):
             continue
-        end = (np.abs(X[-1] - s.lo) <= 1e-9) & (P[-1] == s.protracting)
+        end = (np.abs(X[-1] - s.lo) <= END_TOL) & (P[-1] == s.protracting)
         near = (np.abs(X - s.lo) <= EPS_STATE) & (P == s.protracting)
         phi_s = _phase_at(maps[s.protracting], s.lo, T1)
         dphi = np.abs(np.mod(PHI - phi_s + 0.5, 1.0) - 0.5)
         cyc_x = np.where(end, _settle(near), cyc_x)
-        cyc_phi = np.where(end, _settle(dphi <= EPS_STATE), cyc_phi)
+        # no 1:1 phase at the point (several onsets a cycle): no phase count
+        cyc_phi = np.where(end, _settle(dphi <= EPS_STATE) if phi_s == phi_s else -1, cyc_phi)
         at_stable |= end
     on_neutral = np.zeros(x.shape, bool)
     still = np.abs(X[-1] - X[-2]) <= 1e-12
@@ -231,12 +297,29 @@ def basin(couplings: dict[int, float], vbar, c: Cell | None = None, *, nx: int =
             on_neutral |= still & (P[-1] == s.protracting) & (X[-1] >= s.lo - 1e-12) & (
                 X[-1] <= s.hi + 1e-12)  # fmt: skip
     on_neutral &= ~at_stable
+    periodic, period = _periodic(X, P, ~(at_stable | on_neutral))
     n = len(x)
     return Basin(
         basin_stable=float(at_stable.sum() / n), basin_neutral=float(on_neutral.sum() / n),
+        basin_periodic=float(periodic.sum() / n), period=period,
         cycles_state=int(cyc_x[at_stable].max()) if at_stable.any() else -1,
         cycles_phase=int(cyc_phi[at_stable].max()) if at_stable.any() else -1,
     )  # fmt: skip
+
+
+def _periodic(X, P, rest, max_period: int = 8):
+    """Starts in ``rest`` whose last states repeat with a period 2..max_period (to 1e-9, same
+    colours, over the last 2 periods), and the commonest such smallest period (0: none)."""
+    per = np.zeros(X.shape[1], int)
+    for p in range(2, max_period + 1):
+        if len(X) <= 2 * p:
+            break
+        same = np.ones(X.shape[1], bool)
+        for k in range(1, p + 1):
+            same &= (np.abs(X[-k] - X[-k - p]) <= 1e-9) & (P[-k] == P[-k - p])
+        per = np.where((per == 0) & same & rest, p, per)
+    hit = per > 0
+    return hit, int(np.bincount(per[hit]).argmax()) if hit.any() else 0
 
 
 def _settle(ok: np.ndarray) -> np.ndarray:
@@ -278,8 +361,8 @@ def chart(axes: dict[str, np.ndarray], fixed: dict[str, float], *, nx: int = 201
                 out[k][i, j] = getattr(c, k) if k in Cell._fields else getattr(bs, k)
             if progress is not None:
                 progress(i * len(g1) + j + 1, len(g0) * len(g1))
-    ints = {"n_stable", "n_half_stable", "n_unstable", "n_neutral", "cycles_state",
-            "cycles_phase"}  # fmt: skip
+    ints = {"n_stable", "n_half_stable", "n_unstable", "n_neutral", "steps", "period",
+            "cycles_state", "cycles_phase"}  # fmt: skip
     data = {k: ((d0, d1), out[k].astype(np.int32) if k in ints else out[k], {"long_name": doc})
             for k, doc in FIELDS.items()}  # fmt: skip
     ds = xr.Dataset(data, coords={d0: (d0, g0), d1: (d1, g1),

@@ -735,6 +735,8 @@ def _merge(sets: list[FixedSet]) -> list[FixedSet]:
         if (
             out
             and s.classification == out[-1].classification == "neutral"
+            and s.edges
+            and out[-1].edges  # continua only: a point of multiplier -1 has none
             and (s.protracting == out[-1].protracting and abs(s.lo - out[-1].hi) <= 1e-12)
         ):
             out[-1] = dataclasses.replace(out[-1], hi=s.hi, edges=(out[-1].edges[0], s.edges[1]))

@@ -106,8 +106,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "
                    "into docs/img/ unless -o (charts 100 x 100: about 2 minutes; with --quick "
                    "under a minute)")  # fmt: skip
+    r.add_argument("--beyond", action="store_true", help="instead, the panels of "
+                   "docs/beyond.md: combined mechanisms on a pair (about 15 minutes; with "
+                   "--quick under a minute)")  # fmt: skip
     r.add_argument("-o", "--output", help="folder for the PNGs (default: results/reproduce, "
-                   "with --gallery docs/img)")  # fmt: skip
+                   "with --gallery docs/img, with --beyond results/beyond)")  # fmt: skip
     i = sub.add_parser("info", help="print what a cube holds")
     i.add_argument("cube")
     c = sub.add_parser("compare", help="distances between two cubes' densities (W1, L1, ...)")
@@ -332,7 +335,11 @@ def _up_to_date(out: Path, mine: tuple[str, str, str], overwrite: bool) -> bool:
 def _reproduce(args) -> int:
     from legjax import reproduce
 
-    todo = (reproduce.gallery_panels if args.gallery else reproduce.panels)(args.quick)
+    if args.gallery and args.beyond:
+        print("legjax reproduce: --gallery and --beyond exclude each other", file=sys.stderr)
+        return 2
+    todo = (reproduce.gallery_panels if args.gallery else
+            reproduce.beyond_panels if args.beyond else reproduce.panels)(args.quick)  # fmt: skip
     bar, _ = _bar(args, len(todo), "figure", "reproduce")
     t0 = time.perf_counter()
 
@@ -341,12 +348,14 @@ def _reproduce(args) -> int:
             bar.set_postfix_str(name)
             bar.update(done - bar.n)
 
-    out = args.output or (reproduce.DOCS_IMG if args.gallery else "results/reproduce")
+    out = args.output or (reproduce.DOCS_IMG if args.gallery else
+                          "results/beyond" if args.beyond else "results/reproduce")  # fmt: skip
     try:
         if args.gallery:
             n = len(reproduce.gallery(out, quick=args.quick, progress=progress))
         else:
-            written = reproduce.reproduce(out, quick=args.quick, progress=progress)
+            written = reproduce.reproduce(out, quick=args.quick, progress=progress,
+                                          beyond=args.beyond)  # fmt: skip
             n = sum(len(v) for v in written.values())
     finally:
         if bar is not None:

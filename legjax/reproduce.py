@@ -7,6 +7,8 @@ landscapes of the three charts (``legjax.plot.chart.plot_compression``), as PNG 
 the panels (``fig4_B1.png``, ...). ``quick`` runs every panel on reduced grids (CI); the full
 run uses the shipped configs as they are (``docs/reproduction.md`` gives its wall time).
 ``legjax reproduce [--quick] [-o DIR]`` and ``experiments/reproduce_paper.py`` call it.
+``reproduce(out_dir, beyond=True)`` (``legjax reproduce --beyond``) draws instead the panels of
+``docs/beyond.md`` (combined one-way mechanisms on a pair, ``legjax.theory.combined``).
 ``gallery(out_dir)`` (``legjax reproduce --gallery``) writes exactly the images the README
 shows (``GALLERY``) into ``docs/img/``.
 """
@@ -16,6 +18,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 # (figure, panel letter of the simulated / theoretical density, config, start) per Fig. 4-6
@@ -34,6 +38,26 @@ DOCS_IMG = CONFIGS.parent / "docs" / "img"
 # the README's gallery, in its order; its charts on 100 x 100 grids (not the configs' 400 x 400)
 GALLERY = ("fig2_L2.png", "fig4_A.png", "fig4_B1_B2.png", "fig5_A.png", "fig6_chaos.png")
 GALLERY_CHART = ["chart.vbar.num=100", "chart.alpha.num=100"]
+# docs/beyond.md: combined one-way mechanisms on a pair. name -> (swept axes (lo, hi), fixed
+# parameters, point to mark); the paper's strengths a1 = -0.6 (Fig. 4B), a2 = 0.25 (Fig. 5),
+# a3 = 0.5 (Fig. 6)
+BEYOND = {
+    "beyond_a1a2_v05": ({"alpha1": (-2.0, 0.0), "alpha2": (0.0, 2.0)}, {"vbar": 0.5},
+                        (-0.6, 0.25)),
+    "beyond_a1a2_v09": ({"alpha1": (-2.0, 0.0), "alpha2": (0.0, 2.0)}, {"vbar": 0.9},
+                        (-0.6, 0.25)),
+    "beyond_vbar_a1": ({"vbar": (0.05, 1.0), "alpha1": (-2.0, 0.0)}, {"alpha2": 0.25}, None),
+    "beyond_vbar_a3": ({"vbar": (0.05, 1.0), "alpha3": (0.0, 2.0)},
+                       {"alpha1": -0.6, "alpha2": 0.25}, None),
+}  # fmt: skip
+# quick -> (points per chart axis, speeds of the profiles, nx and n_max of combined.chart)
+BEYOND_GRID = {False: (41, 96, dict(nx=201, n_max=400)), True: (8, 12, dict(nx=41, n_max=200))}
+PROFILES = {
+    "M2 0.25": {2: 0.25},
+    "M1 -0.6 + M2 0.25": {1: -0.6, 2: 0.25},
+    "M1 + M2 + M3 0.5": {1: -0.6, 2: 0.25, 3: 0.5},
+    "M2 0.25 + M3 0.5": {2: 0.25, 3: 0.5},
+}
 
 
 def _config(name: str, quick: bool, extra=()):
@@ -152,13 +176,49 @@ def panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
     ]
 
 
-def reproduce(out_dir, *, quick: bool = False, progress=None) -> dict[str, list[Path]]:
-    """Write every panel into ``out_dir``; ``progress(done, total, name)`` after each figure.
-    Returns {figure: [paths]} and writes ``timings.txt`` (seconds per figure)."""
+def _beyond_chart(out: Path, quick: bool, name: str) -> list[Path]:
+    """One combined-mechanism chart of ``docs/beyond.md`` (``BEYOND``), its dataset beside it."""
+    from legjax.plot import beyond as beyond_plot
+    from legjax.theory import combined
+
+    axes, fixed, mark = BEYOND[name]
+    n, _, kw = BEYOND_GRID[quick]
+    grids = {k: np.linspace(lo, hi, n) for k, (lo, hi) in axes.items()}
+    ds = combined.chart(grids, fixed, **kw)
+    ds.to_netcdf(out / f"{name}.nc")
+    return [beyond_plot.plot_combined(ds, out / f"{name}.png", mark=mark)]
+
+
+def _beyond_profiles(out: Path, quick: bool) -> list[Path]:
+    """The funnel question along vbar for the coupling sets of ``PROFILES``."""
+    from legjax.plot import beyond as beyond_plot
+    from legjax.theory import combined
+
+    _, nv, kw = BEYOND_GRID[quick]
+    v = np.linspace(0.05, 1.0, nv)
+    charts = {}
+    for label, cp in PROFILES.items():
+        first, *rest = sorted(cp)
+        fixed = {f"alpha{m}": cp[m] for m in rest}
+        charts[label] = combined.chart({"vbar": v, f"alpha{first}": [cp[first]]}, fixed, **kw)
+    return [beyond_plot.plot_profiles(charts, out / "beyond_profiles.png")]
+
+
+def beyond_panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
+    """(name, builder) of ``docs/beyond.md``'s panels (``legjax reproduce --beyond``)."""
+    todo = [(name, lambda o, n=name: _beyond_chart(o, quick, n)) for name in BEYOND]
+    return [*todo, ("beyond_profiles", lambda o: _beyond_profiles(o, quick))]
+
+
+def reproduce(out_dir, *, quick: bool = False, progress=None,
+              beyond: bool = False) -> dict[str, list[Path]]:  # fmt: skip
+    """Write every panel into ``out_dir`` (``beyond``: the panels of ``docs/beyond.md``
+    instead of the paper's); ``progress(done, total, name)`` after each figure. Returns
+    {figure: [paths]} and writes ``timings.txt`` (seconds per figure)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     done, lines = {}, []
-    todo = panels(quick)
+    todo = (beyond_panels if beyond else panels)(quick)
     for k, (name, build) in enumerate(todo, 1):
         t0 = time.perf_counter()
         done[name] = build(out)

@@ -3,9 +3,10 @@
 
 ``plot_combined(ds, out)`` draws a combined chart (two swept parameters, e.g. (alpha1, alpha2)
 at a fixed vbar, or (vbar, alpha1)) as four images with colour bars: the number of stable fixed
-points, the measure of the neutral continua, the convergence rate (largest |multiplier| below
-1) and the cycles to within 1e-3. ``plot_profiles(charts, out)`` draws the same quantities
-along vbar for a few coupling sets side by side (the answer to the funnel question).
+points, the measure of the neutral continua, the convergence rate (contraction per cycle of the
+slowest stable point, ``combined.local_class``) and the cycles to within 1e-3.
+``plot_profiles(charts, out)`` draws the same quantities along vbar for a few coupling sets
+side by side (the answer to the funnel question).
 matplotlib is imported lazily (Agg backend).
 """
 
@@ -28,7 +29,7 @@ LABELS = {
 PANELS = (
     ("n_stable", "stable fixed points of $\\Sigma$ (count)", "viridis"),
     ("neutral", "neutral continua, measure / D\n(retracting + protracting states)", "magma"),
-    ("rate", "convergence rate: |multiplier| of\nthe slowest stable point (per cycle)", "cividis"),
+    ("rate", "convergence rate: contraction per cycle\nof the slowest stable point", "cividis"),
     ("cycles_state", "cycles until the state stays\nwithin 1e-3 of x* (max over basin)", "plasma"),
 )
 
@@ -81,12 +82,12 @@ def plot_profiles(charts: dict[str, object], out) -> Path:
     rows = (
         (("neutral_r", "-"), ("neutral_p", "--")),
         (("basin_stable", "-"),),
-        (("multiplier", "-"),),
+        (("mult_left", "-"), ("mult_right", "--")),
         (("cycles_state", "-"), ("cycles_phase", ":")),
     )
     ylabels = ("neutral continua, measure / D\n(solid: retracting, dashed: protracting)",
                "fraction of starts (both colours)\nconverging to a stable point",
-               "multiplier of the slowest\nstable fixed point (per cycle)",
+               "multipliers of the slowest stable\npoint (solid: left, dashed: right)",
                "cycles to within 1e-3\n(solid: state x, dotted: onset phase)")  # fmt: skip
     for k, (label, ds) in enumerate(charts.items()):
         ds = ds.squeeze(drop=False)
@@ -104,7 +105,7 @@ def plot_profiles(charts: dict[str, object], out) -> Path:
     axes[1, 0].plot(v, -v, "k:", lw=0.8, label=r"$-\bar v$ (closed form)")
     axes[0, 0].set_title("neutral continua (the funnel)", fontsize=9)
     axes[0, 1].set_title("basin of the stable fixed point", fontsize=9)
-    axes[1, 0].set_title("multiplier", fontsize=9)
+    axes[1, 0].set_title("multipliers (one-sided slopes of Sigma)", fontsize=9)
     axes[1, 1].set_title("convergence", fontsize=9)
     axes[0, 1].legend(fontsize=8)
     axes[1, 0].legend(fontsize=8)

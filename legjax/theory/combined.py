@@ -23,6 +23,7 @@ Arithmetic (what the numbers can be trusted for):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from fractions import Fraction
 from typing import NamedTuple
@@ -47,7 +48,8 @@ FIELDS = {
     "funnel_r": "phase width (cycles) of the onsets on retracting neutral continua",
     "funnel_p": "phase width (cycles) of the onsets on protracting neutral continua",
     "rate": "slowest contraction per cycle over the stable fixed points (NaN: none)",
-    "multiplier": "signed multiplier of that fixed point (the slope of Sigma there)",
+    "mult_left": "that fixed point's multiplier on its left (slope of Sigma; NaN: a jump)",
+    "mult_right": "that fixed point's multiplier on its right (slope of Sigma; NaN: a jump)",
     "phase": "relative phase phi* (cycles) of that fixed point's onset of L2 (NaN: not 1:1)",
     "steps": "onsets of L2 per L1 cycle at that fixed point (0: none or chatter)",
     "basin_stable": "fraction of starts (both colours) that converge to a stable fixed point",
@@ -72,7 +74,8 @@ class Cell(NamedTuple):
     funnel_r: float
     funnel_p: float
     rate: float
-    multiplier: float
+    mult_left: float
+    mult_right: float
     phase: float
     steps: int
     sets: tuple[FixedSet, ...]
@@ -108,7 +111,7 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
     ``vbar``, in exact rationals (module docstring). Geometry keywords: iaep, ipep, c, vp."""
     mechs, alphas = _args(couplings)
     v = exact(vbar)
-    sets = tuple(returnmap.fixed_points(mechs, v, alphas, **geom))
+    sets = _dedupe(returnmap.fixed_points(mechs, v, alphas, **geom))
     maps = {c: returnmap.first_return(mechs, v, alphas, s, **geom)
             for c, s in ((False, "retraction"), (True, "protraction"))}  # fmt: skip
     g = maps[False].geometry
@@ -119,12 +122,12 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
     stable = [s for s in iso if local[id(s)][0] == "stable"]
     half = sum(local[id(s)][0] == "half-stable" for s in iso)
     half += sum(e[1] == "half-stable" for s in cont for e in s.edges)
-    rate = mult = phase = math.nan
+    rate = mult_l = mult_r = phase = math.nan
     steps = 0
     if stable:
         slow = max(stable, key=lambda s: local[id(s)][1])
         rate = local[id(slow)][1]
-        mult = max((m for m in (slow.left, slow.right) if m is not None), key=abs)
+        mult_l, mult_r = (math.nan if m is None else float(m) for m in _sides(slow, g))
         phase, steps = _onset_at(maps[slow.protracting], slow.lo, T1)
     width = {c: sum(s.hi - s.lo for s in cont if s.protracting == c) / D for c in (False, True)}
     funnel = {c: _union([iv for s in cont if s.protracting == c
@@ -134,8 +137,28 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
         n_stable=len(stable), n_half_stable=int(half),
         n_unstable=sum(local[id(s)][0] == "unstable" for s in iso), n_neutral=len(cont),
         neutral_r=width[False], neutral_p=width[True], funnel_r=funnel[False],
-        funnel_p=funnel[True], rate=rate, multiplier=mult, phase=phase, steps=steps, sets=sets,
+        funnel_p=funnel[True], rate=rate, mult_left=mult_l, mult_right=mult_r, phase=phase,
+        steps=steps, sets=sets,
     )  # fmt: skip
+
+
+def _dedupe(sets) -> tuple[FixedSet, ...]:
+    """One isolated point per (colour, position): ``theory.fixed_points`` finds a point on a
+    breakpoint from both pieces (within 1e-9), each knowing the other side's multiplier only
+    where the map is continuous; the merged point takes each side from whichever knows it."""
+    out: list[FixedSet] = []
+    for s in sets:
+        twin = next((i for i, t in enumerate(out) if t.lo == t.hi and s.lo == s.hi
+                     and t.protracting == s.protracting and abs(t.lo - s.lo) <= 1e-9),
+                    None)  # fmt: skip
+        if twin is None:
+            out.append(s)
+            continue
+        t = out[twin]
+        left = t.left if t.left is not None else s.left
+        right = t.right if t.right is not None else s.right
+        out[twin] = dataclasses.replace(t, left=left, right=right)
+    return tuple(out)
 
 
 def _sides(s: FixedSet, g) -> tuple[float | None, float | None]:
@@ -208,6 +231,27 @@ def _phases(m: PiecewiseMap, lo: float, hi: float, T1: float) -> list[tuple[floa
         f = np.clip([float(p.onset_time.at(Fraction(x))) / T1 for x in (a, b)], 0.0, 1.0)
         out.append((float(min(f)), float(max(f))))
     return out
+
+
+def neutral_phases(couplings: dict[int, float], vbar, c: Cell | None = None,
+                   **geom) -> list[tuple[float, float]]:  # fmt: skip
+    """The phase intervals (cycles) of L2's onsets on every neutral continuum (both colours),
+    and each stable point's phase as a zero-width interval: the phases a run can settle to
+    (besides periodic orbits)."""
+    mechs, alphas = _args(couplings)
+    c = cell(couplings, vbar, **geom) if c is None else c
+    v = exact(vbar)
+    maps = {col: returnmap.first_return(mechs, v, alphas, s, **geom)
+            for col, s in ((False, "retraction"), (True, "protraction"))}  # fmt: skip
+    T1 = float(maps[False].geometry.T1)
+    out = [iv for s in c.sets if s.lo < s.hi for iv in _phases(maps[s.protracting], s.lo,
+                                                                 s.hi, T1)]  # fmt: skip
+    g = maps[False].geometry
+    for s in c.sets:
+        if s.lo == s.hi and local_class(*_sides(s, g))[0] == "stable":
+            phi = _phase_at(maps[s.protracting], s.lo, T1)
+            out.append((phi, phi))
+    return sorted(out)
 
 
 def _union(intervals: list[tuple[float, float]]) -> float:

@@ -75,7 +75,8 @@ def test_m1_m2_capture_on_the_rising_edge_closed_form(v):
     stable = [s for s in c.sets if s.classification == "stable"]
     assert stable[0].lo == pytest.approx(float(2 * vb - 1), abs=1e-15)
     assert not stable[0].protracting
-    assert c.multiplier == pytest.approx(float(-vb), abs=1e-15)
+    assert c.mult_left == pytest.approx(float(-vb), abs=1e-15)
+    assert c.mult_right == pytest.approx(float(-vb), abs=1e-15)
     assert c.rate == pytest.approx(float(vb), abs=1e-15)
     assert c.phase == pytest.approx(float(vb / (vb + 1)), abs=1e-15)
 
@@ -100,13 +101,13 @@ def test_basin_matches_the_exact_asymptotic_atom():
     assert 0 < b.cycles_phase <= b.cycles_state < 20
 
 
-def _net_phase(v, x0, couplings):
+def _net_phase(v, x0, couplings, transient=40.0):
     """The exact network engine (an independent implementation of the event rules) on the
     pair L1 -> L2: L1 at IPEP starting to protract, L2 retracting at x0."""
     a = np.zeros((len(CHANNELS), 2, 2))
     for m, al in couplings.items():
         a[m - 1, 0, 1] = al
-    s = exact_network.Static(ref=0, transient=40.0, window=60.0)
+    s = exact_network.Static(ref=0, transient=transient, window=60.0)
     return float(exact_network.run_one([-1.0, x0], [True, False], v, a, s)["phase"][0])
 
 
@@ -168,3 +169,20 @@ def test_period_two_sets_with_a_multiplier_minus_one_point():
     continuum indexed its missing edges (IndexError). Catches that merge."""
     sets = theory.fixed_points((1, 2), F(1), (F(-3, 5), F(1, 4)), period=2)
     assert sets and all(s.lo < s.hi and len(s.edges) == 2 for s in sets)
+
+
+def test_m1_closes_the_neutral_side_of_m3s_half_stable_edge():
+    """M1 + M3 at (0.9; -0.6, 0.5): M3 alone has a half-stable edge at x = 0.8 (multiplier 1
+    below, 0.62 above: docs/theory.md); M1 captures the starts below on the rising edge with
+    the closed-form multiplier -vbar (see the M1 + M2 test). theory.fixed_points finds the
+    point twice (from the pieces on both sides of the breakpoint it sits on); the cell holds
+    it once, with both sides. Catches a point counted twice or its sides lost in the merge;
+    the exact network engine confirms the lock from below and above."""
+    c = combined.cell({1: -0.6, 3: 0.5}, 0.9)
+    assert c.n_stable == 1 and c.n_neutral == 0
+    assert c.mult_left == pytest.approx(-0.9, abs=1e-15)
+    assert c.mult_right == pytest.approx(0.62, abs=1e-15) and c.rate == c.mult_right
+    for x0 in (0.7, 0.9):
+        # from above the phase creeps in by 0.62 a cycle: 47 cycles of transient to 1e-9
+        phi = _net_phase(0.9, x0, {1: -0.6, 3: 0.5}, transient=200.0)
+        assert phi == pytest.approx(0.9 / 1.9, abs=1e-6)

@@ -1,0 +1,154 @@
+"""Every number of docs/beyond.md: combined one-way mechanisms on a pair (issue 17 item 3).
+
+Prints (and writes ``-o``/beyond_numbers.json):
+1. per coupling set and speed, the fixed sets of Sigma (exact rationals) and the basins and
+   cycle counts (float iteration of the exact maps, ``legjax.theory.combined``);
+2. the exact network engine (engine/exact_network.py) against them: L1 at IPEP starting to
+   protract, L2 at 41 positions of each colour, windowed circular-mean phase vs the theory's
+   phase of that start after 400 cycles;
+3. the exact pair engine (engine/exact.py, which takes (a1, a2, a3) together) iterated from
+   three starts: its states against Sigma's and the ratio of successive deviations from x*;
+4. configs/beyond_pair_m1m2.toml (random states of both legs, exact engine): every run's phase
+   lies in the set the theory allows (stable phases and the neutral continua's intervals).
+
+    python experiments/beyond_numbers.py [-o results/beyond]   # about 3 minutes on 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import numpy as np
+
+from legjax.theory import combined
+
+SETS = {"M2 0.25": {2: 0.25}, "M1 -0.6": {1: -0.6}, "M1 -0.6 + M2 0.25": {1: -0.6, 2: 0.25},
+        "M1 + M2 + M3 0.5": {1: -0.6, 2: 0.25, 3: 0.5}, "M2 0.25 + M3 0.5": {2: 0.25, 3: 0.5},
+        "M1 -0.6 + M3 0.5": {1: -0.6, 3: 0.5}}  # fmt: skip
+SPEEDS = (0.1, 0.3, 0.5, 0.7, 0.9, 0.95)
+
+
+def table() -> list[dict]:
+    rows = []
+    for label, cp in SETS.items():
+        for v in SPEEDS:
+            c = combined.cell(cp, v)
+            b = combined.basin(cp, v, c)
+            xs = [s.lo for s in c.sets if s.lo == s.hi]
+            rows.append({"set": label, "vbar": v, **c._replace(sets=None)._asdict(),
+                         **b._asdict(), "isolated_x": xs})  # fmt: skip
+            del rows[-1]["sets"]
+            print(label, v, {k: (round(x, 4) if isinstance(x, float) else x)
+                             for k, x in rows[-1].items() if k not in ("set", "vbar")})  # fmt: skip
+    return rows
+
+
+CHECKS = [(0.3, {1: -0.6, 2: 0.25}), (0.5, {1: -0.6, 2: 0.25}), (0.9, {1: -0.6, 2: 0.25}),
+          (0.5, {1: -0.6, 2: 0.25, 3: 0.5}), (0.9, {1: -0.6, 2: 0.25, 3: 0.5})]  # fmt: skip
+
+
+def _theory_phases(cp, v, nx):
+    """Each start's onset phase in cycle 400 (float iteration of the exact maps)."""
+    from fractions import Fraction
+
+    from legjax import theory
+
+    mechs, al = combined._args(cp)
+    maps = {c: theory.first_return(mechs, combined.exact(v), al, s)
+            for c, s in ((False, "retraction"), (True, "protraction"))}  # fmt: skip
+    tabs = {c: combined._table(m) for c, m in maps.items()}
+    x = np.tile(np.linspace(-1, 1, nx), 2)
+    p = np.repeat([False, True], nx)
+    x0, p0 = x.copy(), p.copy()
+    for _ in range(400):
+        x, p, t = combined._step(tabs, x, p)
+    return x0, p0, np.mod(t / float(maps[False].geometry.T1 * Fraction(1)), 1.0)
+
+
+def net_check(nx: int = 41) -> list[dict]:
+    """The exact network engine against the theory, start by start."""
+    from legjax.engine import exact_network as en
+    from legjax.network import CHANNELS
+
+    rows = []
+    for v, cp in CHECKS:
+        x0, p0, want = _theory_phases(cp, v, nx)
+        a = np.zeros((len(CHANNELS), 2, 2))
+        for m, al in cp.items():
+            a[m - 1, 0, 1] = al
+        st = en.Static(ref=0, transient=400 * (2 + 2 / v), window=20 * (2 + 2 / v))
+        got = np.array([en.run_one([-1.0, x], [True, bool(p)], v, a, st)["phase"][0]
+                        for x, p in zip(x0, p0, strict=True)])  # fmt: skip
+        ok = np.isfinite(want) & np.isfinite(got)
+        d = np.abs(np.mod(got - want + 0.5, 1.0) - 0.5)[ok]
+        rows.append({"vbar": v, "couplings": str(cp), "starts": int(len(x0)),
+                     "compared": int(ok.sum()), "max_abs_phase_diff": float(d.max())})  # fmt: skip
+        print("network engine", rows[-1])
+    return rows
+
+
+def pair_check(cycles: int = 30) -> list[dict]:
+    """engine/exact.py (JAX, a = (a1, a2, a3) together) against Sigma, cycle by cycle."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from legjax.engine import exact
+
+    rows = []
+    for v, cp in CHECKS[:3]:
+        x0s, p0s, _ = _theory_phases(cp, v, 5)
+        mechs, al = combined._args(cp)
+        from legjax import theory
+
+        tabs = {c: combined._table(theory.first_return(mechs, combined.exact(v), al, s))
+                for c, s in ((False, "retraction"), (True, "protraction"))}  # fmt: skip
+        p = exact.params(v, [cp.get(1, 0.0), cp.get(2, 0.0), cp.get(3, 0.0)])
+        step = jax.jit(lambda x, pr, p=p: exact.one_cycle(x, pr, p)[:2])
+        for x0 in (2 * v - 1 - 0.05, 2 * v - 1 + 0.04, -0.9):
+            xe, pe, xt, pt = x0, False, np.array([x0]), np.array([False])
+            dev, diff = [], 0.0
+            for _ in range(cycles):
+                xe, pe = (float(u) for u in step(xe, pe))
+                xt, pt, _t = combined._step(tabs, xt, pt)
+                diff = max(diff, abs(xe - float(xt[0])))
+                dev.append(xe - (2 * v - 1))
+            ratio = [dev[k + 1] / dev[k] for k in range(3) if abs(dev[k]) > 1e-12]
+            rows.append({"vbar": v, "x0": x0, "max_abs_x_diff": diff,
+                         "first_deviation_ratios": ratio, "final_x": xe})  # fmt: skip
+            print("pair engine", rows[-1])
+    return rows
+
+
+def config_check() -> dict:
+    """configs/beyond_pair_m1m2.toml: every run's phase in the theory's set of phases."""
+    from legjax import config, sweep
+
+    cfg = config.load(pathlib.Path(__file__).parents[1] / "configs" / "beyond_pair_m1m2.toml")
+    ds = sweep.run_sweep(cfg)
+    out = {}
+    for v in cfg.vbar:
+        ph = ds["phase"].sel(vbar=v).values.ravel()
+        allowed = combined.neutral_phases({1: -0.6, 2: 0.25}, float(v))
+        dist = np.array([min(max(lo - f, 0, f - hi) for lo, hi in allowed) for f in ph])
+        at = np.abs(ph - v / (v + 1)) <= 1e-6
+        out[f"{v:g}"] = {"runs": int(len(ph)), "max_dist_to_allowed": float(np.nanmax(dist)),
+                         "at_rising_edge": float(at.mean())}  # fmt: skip
+        print("config", v, out[f"{v:g}"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("-o", "--out", default="results/beyond")
+    out = pathlib.Path(ap.parse_args().out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = {"table": table(), "network_engine": net_check(), "pair_engine": pair_check(),
+           "config": config_check()}  # fmt: skip
+    (out / "beyond_numbers.json").write_text(json.dumps(res, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=4)
+    main()

@@ -53,6 +53,7 @@ FIELDS = {
     "phase": "relative phase phi* (cycles) of that fixed point's onset of L2 (NaN: not 1:1)",
     "steps": "onsets of L2 per L1 cycle at that fixed point (0: none or chatter)",
     "basin_stable": "fraction of starts (both colours) that converge to a stable fixed point",
+    "basin_stable_r": "the same over the retracting starts only (Figs. 4C, 5C, 6C: Sigma_r)",
     "basin_neutral": "fraction of starts that end on a neutral continuum",
     "basin_periodic": "fraction of starts that end on a periodic orbit of period 2..8",
     "period": "commonest period of those orbits (L1 cycles; 0: none)",
@@ -86,6 +87,7 @@ class Basin(NamedTuple):
     Cycle counts are -1 where no start converges to a stable fixed point."""
 
     basin_stable: float
+    basin_stable_r: float
     basin_neutral: float
     basin_periodic: float
     period: int
@@ -344,7 +346,8 @@ def basin(couplings: dict[int, float], vbar, c: Cell | None = None, *, nx: int =
     periodic, period = _periodic(X, P, ~(at_stable | on_neutral))
     n = len(x)
     return Basin(
-        basin_stable=float(at_stable.sum() / n), basin_neutral=float(on_neutral.sum() / n),
+        basin_stable=float(at_stable.sum() / n), basin_stable_r=float(at_stable[:nx].mean()),
+        basin_neutral=float(on_neutral.sum() / n),
         basin_periodic=float(periodic.sum() / n), period=period,
         cycles_state=int(cyc_x[at_stable].max()) if at_stable.any() else -1,
         cycles_phase=int(cyc_phi[at_stable].max()) if at_stable.any() else -1,

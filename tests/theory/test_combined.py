@@ -95,6 +95,7 @@ def test_basin_matches_the_exact_asymptotic_atom():
     assert mass == pytest.approx(27 / 40, abs=1e-12)
     b = combined.basin({1: -0.6, 2: 0.25}, 0.5, nx=201, n_max=80)
     assert b.basin_stable == pytest.approx(mass / 2, abs=2 / 201)
+    assert b.basin_stable_r == pytest.approx(mass, abs=2 / 201)
     assert b.basin_stable + b.basin_neutral == pytest.approx(1.0, abs=1e-12)
     # deviations shrink by vbar = 1/2 a cycle from at most the capture width: the state needs
     # a handful of cycles, the onset phase (fixed once captured) fewer

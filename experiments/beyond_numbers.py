@@ -98,7 +98,6 @@ def pair_check(cycles: int = 30) -> list[dict]:
 
     rows = []
     for v, cp in CHECKS[:3]:
-        x0s, p0s, _ = _theory_phases(cp, v, 5)
         mechs, al = combined._args(cp)
         from legjax import theory
 
@@ -110,7 +109,8 @@ def pair_check(cycles: int = 30) -> list[dict]:
             xe, pe, xt, pt = x0, False, np.array([x0]), np.array([False])
             dev, diff = [], 0.0
             for _ in range(cycles):
-                xe, pe = (float(u) for u in step(xe, pe))
+                xj, pj = step(xe, pe)
+                xe, pe = float(xj), bool(pj)
                 xt, pt, _t = combined._step(tabs, xt, pt)
                 diff = max(diff, abs(xe - float(xt[0])))
                 dev.append(xe - (2 * v - 1))
@@ -139,13 +139,39 @@ def config_check() -> dict:
     return out
 
 
+def closed_forms() -> dict:
+    """M1 + M2 (a1 < 0 < a2) against the closed forms of docs/beyond.md on a grid: the stable
+    point x* = IPEP + vbar D with multiplier -vbar both sides and phase vbar/(vbar+1); the
+    retracting continuum's measure max(0, D(1-vbar) - IAEP c - a2)/D; the protracting one's
+    min(1, max(0, D - IAEP c - a2)/(D vbar))."""
+    err = {"x_star": 0.0, "multiplier": 0.0, "phase": 0.0, "neutral_r": 0.0, "neutral_p": 0.0}
+    n = 0
+    for v in np.linspace(0.05, 0.95, 10):
+        for a1 in (-2.0, -1.0, -0.6, -0.1):
+            for a2 in (0.05, 0.25, 0.5, 1.0, 1.5, 1.85):
+                c = combined.cell({1: a1, 2: a2}, v)
+                st = [s for s in c.sets if s.lo == s.hi]
+                assert c.n_stable == 1 and len(st) == 1, (v, a1, a2)
+                got = {"x_star": st[0].lo, "multiplier": max(abs(c.mult_left + v),
+                       abs(c.mult_right + v)), "phase": c.phase, "neutral_r": c.neutral_r,
+                       "neutral_p": c.neutral_p}  # fmt: skip
+                want = {"x_star": -1 + 2 * v, "multiplier": 0.0, "phase": v / (v + 1),
+                        "neutral_r": max(0.0, 2 * (1 - v) - 0.1 - a2) / 2,
+                        "neutral_p": min(1.0, max(0.0, 1.9 - a2) / (2 * v))}  # fmt: skip
+                for k in err:
+                    err[k] = max(err[k], abs(got[k] - want[k]))
+                n += 1
+    print("closed forms, max abs error over", n, "points:", err)
+    return {"points": n, **err}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("-o", "--out", default="results/beyond")
     out = pathlib.Path(ap.parse_args().out)
     out.mkdir(parents=True, exist_ok=True)
-    res = {"table": table(), "network_engine": net_check(), "pair_engine": pair_check(),
-           "config": config_check()}  # fmt: skip
+    res = {"closed_forms": closed_forms(), "table": table(), "network_engine": net_check(),
+           "pair_engine": pair_check(), "config": config_check()}  # fmt: skip
     (out / "beyond_numbers.json").write_text(json.dumps(res, indent=1, default=float))
 
 

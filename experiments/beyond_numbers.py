@@ -11,7 +11,10 @@ Prints (and writes ``-o``/beyond_numbers.json):
 4. configs/beyond_pair_m1m2.toml (random states of both legs, exact engine): every run's phase
    lies in the set the theory allows (stable phases and the neutral continua's intervals).
 
-    python experiments/beyond_numbers.py [-o results/beyond]   # about 3 minutes on 2 cores
+5. with ``--charts DIR``: region statistics of the charts ``legjax reproduce --beyond`` wrote.
+
+    legjax reproduce --beyond -o results/beyond     # the charts (about 12 minutes, 2 cores)
+    python experiments/beyond_numbers.py --charts results/beyond   # about 4 minutes
 """
 
 from __future__ import annotations
@@ -165,13 +168,66 @@ def closed_forms() -> dict:
     return {"points": n, **err}
 
 
+def chart_summary(folder) -> dict:
+    """Region statistics of the ``legjax reproduce --beyond`` charts in ``folder``."""
+    import xarray as xr
+
+    out = {}
+    for name in ("beyond_a1a2_v05", "beyond_a1a2_v09"):
+        ds = xr.open_dataset(pathlib.Path(folder) / f"{name}.nc")
+        v = float(ds["vbar"])
+        both = (ds["alpha1"] < 0) & (ds["alpha2"] > 0)
+        one = ds["n_stable"] == 1
+        out[name] = {"cells_a1<0<a2": int(both.sum()),
+                     "one_stable_there": float(one.where(both).mean()),
+                     "rate_minus_vbar_max_err": float(abs(ds["rate"] - v).where(both).max()),
+                     "no_stable_on_axes": bool(((ds["n_stable"] == 0) | both).all()),
+                     "basin_range": [float(ds["basin_stable"].where(both).min()),
+                                     float(ds["basin_stable"].where(both).max())],
+                     "cycles_state_range": [int(ds["cycles_state"].where(both).min()),
+                                            int(ds["cycles_state"].where(both).max())],
+                     "cycles_phase_max": int(ds["cycles_phase"].where(both).max())}  # fmt: skip
+    ds = xr.open_dataset(pathlib.Path(folder) / "beyond_vbar_a3.nc")
+    v, a3 = ds["vbar"], ds["alpha3"]
+    # M3's region I (a3 < 2 vbar), off the boundary cells; vbar >= 0.97 contracts by >= 0.97
+    # a cycle, too slowly for END_TOL within n_max = 400 cycles: left out and reported
+    reg1 = (a3 > 0) & (a3 < 2 * v - 0.025) & (v < 0.97)
+    mid = (a3 > 2 * v + 0.025) & (a3 < 1.25)
+    one = (ds["n_stable"] == 1) & (ds["neutral_r"] == 0) & (ds["neutral_p"] == 0)
+    glob = one & (ds["basin_stable"] >= 0.99)
+    coexist = reg1 & one & (ds["basin_periodic"] > 0.01)
+    out["beyond_vbar_a3"] = {
+        "region_I_cells": int(reg1.sum()), "global_lock_there": float(glob.where(reg1).mean()),
+        "one_stable_no_neutral_there": float(one.where(reg1).mean()),
+        "rate_minus_vbar_max_err_region_I": float(abs(ds["rate"] - v).where(reg1).max()),
+        "coexisting_periodic_cells": int(coexist.sum()),
+        "coexisting_vbar_min": float(v.where(coexist).min()),
+        "coexisting_periodic_basin_max": float(ds["basin_periodic"].where(coexist).max()),
+        "coexisting_periods": sorted({int(k) for k in np.unique(ds["period"].where(coexist))
+                                      if k == k}),
+        "two_stable_cells": int((ds["n_stable"] == 2).sum()),
+        "cells_2v<a3<1.25": int(mid.sum()),
+        "no_stable_there": float((ds["n_stable"] == 0).where(mid).mean()),
+        "periodic_basin_there_mean": float(ds["basin_periodic"].where(mid).mean()),
+        "steps_above_1.3": sorted({int(k) for k in np.unique(
+            ds["steps"].where((a3 > 1.3) & (ds["n_stable"] > 0)).values) if k == k}),
+    }  # fmt: skip
+    print(json.dumps(out, indent=1))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("-o", "--out", default="results/beyond")
-    out = pathlib.Path(ap.parse_args().out)
+    ap.add_argument("--charts", help="also summarise the charts of `legjax reproduce --beyond`"
+                    " in this folder (e.g. results/beyond)")  # fmt: skip
+    args = ap.parse_args()
+    out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = {"closed_forms": closed_forms(), "table": table(), "network_engine": net_check(),
            "pair_engine": pair_check(), "config": config_check()}  # fmt: skip
+    if args.charts:
+        res["charts"] = chart_summary(args.charts)
     (out / "beyond_numbers.json").write_text(json.dumps(res, indent=1, default=float))
 
 

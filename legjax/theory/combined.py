@@ -15,7 +15,9 @@ Arithmetic (what the numbers can be trusted for):
 - the fixed sets are computed in exact rationals: every input float is read as the decimal it
   prints as (``0.9 -> 9/10``, as ``theory.geometry`` reads geometry floats), so the pieces,
   slopes, fixed points and their phases are exact rationals, rounded to float only when stored
-  (classification tolerances 1e-9 on exact values, ``theory.classify``);
+  (classification tolerances 1e-9 on exact values). Continua keep ``theory.fixed_points``'
+  classes; isolated points are reclassified by ``local_class``, which keeps the orientation
+  of a negative multiplier, and a point found on a breakpoint from both pieces is kept once;
 - the basins and cycle counts iterate those exact pieces in float64 from ``nx`` equally spaced
   start positions per colour (fractions are sample counts, good to 1/nx; a start within float
   rounding of a breakpoint may take the neighbouring piece, a set of measure zero).

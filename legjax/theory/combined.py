@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from legjax.theory import returnmap
-from legjax.theory.returnmap import FixedSet, PiecewiseMap
+from legjax.theory.returnmap import FixedSet, PiecewiseMap, local_class
 
 MECHANISMS = (1, 2, 3)
 EPS_STATE = 1e-3  # "within 1e-3": the convergence target of the cycle counts (state and phase)
@@ -175,37 +175,6 @@ def _sides(s: FixedSet, g) -> tuple[float | None, float | None]:
     if s.hi >= hi and right is None:
         right = left
     return left, right
-
-
-def local_class(left: float | None, right: float | None) -> tuple[str, float]:
-    """(class, contraction per cycle) of an isolated fixed point from its one-sided
-    multipliers (None: Sigma jumps on that side).
-
-    Unlike ``theory.classify``, which reads |multipliers| only, this keeps the orientation: a
-    negative multiplier maps one side onto the other, so the point attracts iff the two-cycle
-    multiplier ``left * right`` is below 1 in size (rate: its square root), and a side with a
-    negative multiplier opposite a jump is thrown across the jump (not attracting). A positive
-    multiplier below 1 next to a jump attracts from its side only ("half-stable"). Mixed signs:
-    the negative side lands on the positive one, whose multiplier decides.
-    """
-    if left is None and right is None:
-        return "unstable", math.nan
-    if left is None or right is None:
-        m = right if left is None else left
-        if 0 <= m < 1:
-            return "half-stable", m
-        return ("neutral" if m == 1 else "unstable"), abs(m)
-    if left < 0 and right < 0:
-        r = math.sqrt(left * right)
-    elif left < 0 or right < 0:
-        r = max(left, right)  # the non-negative side, where every orbit ends
-    else:
-        r = max(left, right)
-        if min(left, right) == 1 and r == 1:
-            return "neutral", 1.0
-    if r < 1:
-        return "stable", r
-    return ("neutral" if r == 1 else "unstable"), r
 
 
 def _onset_at(m: PiecewiseMap, x: float, T1: float) -> tuple[float, int]:

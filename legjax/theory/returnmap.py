@@ -786,14 +786,70 @@ def fixed_points(mechanism, vbar, alpha, *, period: int = 1, **kw) -> list[Fixed
                 if lo - 1e-12 <= xs <= hi + 1e-12:
                     left = _side(ps, i, xs, -1) if abs(xs - lo) <= 1e-12 else s
                     right = _side(ps, i, xs, +1) if abs(xs - hi) <= 1e-12 else s
-                    sides = [v for v in (left, right) if v is not None]
-                    out.append(FixedSet(xs, xs, prot, period, left, right,
-                                        classify(*(sides * 2)[:2]), ()))  # fmt: skip
-    merged = _merge(out)
+                    out.append(FixedSet(xs, xs, prot, period, left, right, "", ()))
+    merged = _merge(_isolated(out, m.geometry))
     edges = [(e[0], s.protracting) for s in merged if s.lo < s.hi for e in s.edges]
     # an isolated fixed point at the end of a continuum is that continuum's edge
     return [s for s in merged if s.lo < s.hi or not any(
         abs(s.lo - x) <= 1e-9 and s.protracting == c for x, c in edges)]  # fmt: skip
+
+
+def _isolated(sets: list[FixedSet], g: Geometry) -> list[FixedSet]:
+    """Isolated points once each, with both sides and their ``local_class``.
+
+    A point on a breakpoint is found from the pieces on both sides, each knowing the other
+    side's multiplier only where the map is continuous: the twins merge, each side taken from
+    whichever knows it. At IPEP or IAEP the side outside the domain is the inside one (no
+    start lies beyond it)."""
+    lo, hi = float(min(g.ipep, g.iaep)), float(max(g.ipep, g.iaep))
+    out: list[FixedSet] = []
+    for s in sets:
+        twin = next((i for i, t in enumerate(out) if s.lo == s.hi and t.lo == t.hi
+                     and abs(t.lo - s.lo) <= 1e-9 and t.protracting == s.protracting),
+                    None)  # fmt: skip
+        if twin is not None:
+            t = out[twin]
+            left = s.left if t.left is None else t.left
+            right = s.right if t.right is None else t.right
+            out[twin] = dataclasses.replace(t, left=left, right=right)
+        else:
+            out.append(s)
+    for i, s in enumerate(out):
+        if s.lo < s.hi:
+            continue
+        left = s.right if s.left is None and s.lo <= lo else s.left
+        right = left if s.right is None and s.hi >= hi else s.right
+        out[i] = dataclasses.replace(s, classification=local_class(left, right)[0])
+    return out
+
+
+def local_class(left: float | None, right: float | None) -> tuple[str, float]:
+    """(class, contraction per cycle) of an isolated fixed point from its one-sided
+    multipliers (None: Sigma jumps on that side).
+
+    Unlike ``classify``, which reads |multipliers| only, this keeps the orientation: a
+    negative multiplier maps one side onto the other, so the point attracts iff the two-cycle
+    multiplier ``left * right`` is below 1 in size (rate: its square root), and a side with a
+    negative multiplier opposite a jump is thrown across the jump (not attracting). A positive
+    multiplier below 1 next to a jump attracts from its side only ("half-stable"). Mixed signs:
+    the negative side lands on the positive one, whose multiplier decides.
+    """
+    if left is None and right is None:
+        return "unstable", math.nan
+    if left is None or right is None:
+        m = right if left is None else left
+        if 0 <= m < 1:
+            return "half-stable", m
+        return ("neutral" if m == 1 else "unstable"), abs(m)
+    if left < 0 and right < 0:
+        r = math.sqrt(left * right)
+    else:  # both >= 0, or mixed: the non-negative side, where every orbit ends, decides
+        r = max(left, right)
+        if min(left, right) == 1 and r == 1:
+            return "neutral", 1.0
+    if r < 1:
+        return "stable", r
+    return ("neutral" if r == 1 else "unstable"), r
 
 
 def _side(ps, i, x, step) -> float | None:

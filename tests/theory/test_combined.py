@@ -140,16 +140,17 @@ def test_chart_rejects_bad_axes():
 
 
 def test_negative_multiplier_next_to_a_jump_does_not_attract():
-    """At (0.5; M1 -0.6, M2 0.25, M3 1.0) theory.fixed_points reports x = 0 "stable" from its
-    left multiplier -1/2 alone (Sigma jumps on its right); but a negative multiplier maps the
-    left side onto the right, across the jump, so the point attracts nothing
-    (combined.local_class). The exact network engine (independent) agrees: a start 1e-3 below
-    it does not lock 1:1 (cycles without exactly one onset), and the float iteration ends on a
-    period-3 orbit. Catches a class read from |multipliers| alone."""
+    """At (0.5; M1 -0.6, M2 0.25, M3 1.0) x = 0 has the left multiplier -1/2 and Sigma jumps
+    on its right; a class read from |multipliers| alone (theory.classify) calls it "stable",
+    but a negative multiplier maps the left side onto the right, across the jump, so the point
+    attracts nothing (theory.fixed_points, via local_class). The exact network engine
+    (independent) agrees: a start 1e-3 below it does not lock 1:1 (cycles without exactly one
+    onset), and the float iteration ends on a period-3 orbit. Catches a class read from
+    |multipliers| alone."""
     cp = {1: -0.6, 2: 0.25, 3: 1.0}
     sets = theory.fixed_points((1, 2, 3), F(1, 2), (F(-3, 5), F(1, 4), F(1)))
     assert [(s.lo, s.left, s.right, s.classification) for s in sets] == [
-        (0.0, -0.5, None, "stable")]  # fmt: skip
+        (0.0, -0.5, None, "unstable")]  # fmt: skip
     assert combined.local_class(-0.5, None)[0] == "unstable"
     assert combined.local_class(-0.5, -0.5) == ("stable", 0.5)
     assert combined.local_class(0.5, None) == ("half-stable", 0.5)
@@ -179,6 +180,9 @@ def test_m1_closes_the_neutral_side_of_m3s_half_stable_edge():
     point twice (from the pieces on both sides of the breakpoint it sits on); the cell holds
     it once, with both sides. Catches a point counted twice or its sides lost in the merge;
     the exact network engine confirms the lock from below and above."""
+    pts = [s for s in theory.fixed_points((1, 3), F(9, 10), (F(-3, 5), F(1, 2))) if s.lo == s.hi]
+    assert [(s.lo, s.left, s.right, s.classification) for s in pts] == [
+        (pytest.approx(0.8, abs=1e-15), pytest.approx(-0.9), pytest.approx(0.62), "stable")]
     c = combined.cell({1: -0.6, 3: 0.5}, 0.9)
     assert c.n_stable == 1 and c.n_neutral == 0
     assert c.mult_left == pytest.approx(-0.9, abs=1e-15)

@@ -182,7 +182,8 @@ def test_m1_closes_the_neutral_side_of_m3s_half_stable_edge():
     the exact network engine confirms the lock from below and above."""
     pts = [s for s in theory.fixed_points((1, 3), F(9, 10), (F(-3, 5), F(1, 2))) if s.lo == s.hi]
     assert [(s.lo, s.left, s.right, s.classification) for s in pts] == [
-        (pytest.approx(0.8, abs=1e-15), pytest.approx(-0.9), pytest.approx(0.62), "stable")]
+        (pytest.approx(0.8, abs=1e-15), pytest.approx(-0.9), pytest.approx(0.62), "stable")
+    ]
     c = combined.cell({1: -0.6, 3: 0.5}, 0.9)
     assert c.n_stable == 1 and c.n_neutral == 0
     assert c.mult_left == pytest.approx(-0.9, abs=1e-15)

@@ -352,6 +352,8 @@ def _reproduce(args) -> int:
         if bar is not None:
             bar.close()
     what = "gallery images" if args.gallery else "panels"
+    if not args.gallery:
+        print(reproduce.timing_table(out))
     print(f"wrote {n} {what} to {out} in {time.perf_counter() - t0:.0f} s "
           f"({'quick' if args.quick else 'full'} grids"
           f"{'' if args.gallery else '; timings.txt per figure'})")  # fmt: skip

@@ -170,6 +170,19 @@ def reproduce(out_dir, *, quick: bool = False, progress=None) -> dict[str, list[
     return done
 
 
+def timing_table(out_dir) -> str:
+    """The per-figure wall times of the last ``reproduce`` into ``out_dir`` (its
+    ``timings.txt``) as a Markdown table with the total, for the end of ``legjax reproduce``
+    and ``docs/reproduction.md``."""
+    rows = [line.split("\t") for line in (Path(out_dir) / "timings.txt").read_text().splitlines()]
+    secs = [float(r[1].split()[0]) for r in rows]
+    lines = ["| figure | wall time (s) | panels |", "|---|---|---|"]
+    lines += [f"| {r[0]} | {t:.1f} | {len(r[2].split()) if len(r) > 2 else 0} |"
+              for r, t in zip(rows, secs, strict=True)]  # fmt: skip
+    lines.append(f"| **total** | **{sum(secs):.1f}** | {sum(len(r[2].split()) for r in rows)} |")
+    return "\n".join(lines)
+
+
 def gallery_panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
     """(figure name, builder) of the README's gallery (``GALLERY``)."""
     sets = () if quick else GALLERY_CHART

@@ -163,12 +163,30 @@ def _fl(q: Fraction) -> Fl:
     return Fl(v, float(abs(Fraction(v) - q)) * (1 + 4 * _U))
 
 
+def _certain(x: Fl, y: Fl) -> int:
+    """The sign of x - y where ``Fl._sign`` would decide it, else 0 (never raises)."""
+    d, e = x.v - y.v, x.e + y.e
+    if e == 0.0 or abs(d) > _SAFETY * e:
+        return (d > 0) - (d < 0)
+    return 0
+
+
 def fmax(x: Fl, y: Fl) -> Fl:
-    """An enclosure of max(x, y) that decides nothing (max of the values, max of the bounds)."""
+    """An enclosure of max(x, y) that decides nothing: the larger operand itself where the
+    order is certain (as ``Fl._sign`` decides it), else max of the values, max of the bounds.
+    (Without the first case one far-off operand with a huge bound, e.g. a root of a form with
+    a tiny slope, would spoil the bound of the max, and every comparison made with it.)"""
+    s = _certain(x, y)
+    if s:
+        return x if s > 0 else y
     return Fl(max(x.v, y.v), max(x.e, y.e))
 
 
 def fmin(x: Fl, y: Fl) -> Fl:
+    """An enclosure of min(x, y), like ``fmax``."""
+    s = _certain(x, y)
+    if s:
+        return y if s > 0 else x
     return Fl(min(x.v, y.v), max(x.e, y.e))
 
 

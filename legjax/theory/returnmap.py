@@ -272,7 +272,7 @@ class _Chain:
 # Bounds of a state carried through cycles grow geometrically: the cancellation that makes
 # an exact cycle map contract (or keep) the state is invisible to error propagation. Above
 # this bound a guarded state is recomputed from the previous one by the exact cycle map.
-_REANCHOR = 2.0**-40
+_REANCHOR = 2.0**-48
 
 
 def _may_be_zero(d) -> bool:

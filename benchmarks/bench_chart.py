@@ -1,0 +1,135 @@
+"""By-hand benchmark of the chart cell (``legjax.theory.chart.classify``), issue 16 item 2.
+Not run in CI.
+
+One seeded sample of (vbar, alpha) cells per mechanism, drawn from the ranges of
+``configs/chart_m{1,2,3}.toml`` (nx = 2001; n_max 60, 60, 120 as there), is classified in
+the same process by
+
+- ``now``: the guarded-float cell as shipped (tight enclosures of max/min, states re-anchored
+  on the exact cycle maps above a bound of 2^-48);
+- ``before``: the same code with the enclosures of the previous release (``fmax``/``fmin``
+  taking the max of both bounds, re-anchoring above 2^-40), patched in for the run; its
+  cells fall back to whole-cell rationals far more often (every M3 cell of region I-III);
+- ``exact`` (``--exact``): every cell in rationals (``Fraction(float)`` inputs), the
+  reference both must equal; slow (seconds per M3 cell).
+
+It prints cells per second and the speedup now / before (and now / exact) on the same
+cells, the cells that fell back to rationals, and the cells whose fields differ (must be 0;
+compared: iterations, pieces, signature, status, period, multiple stepping). The machine
+may be shared: the speedups are ratios measured in one process, back to back; the absolute
+times are as noisy as the machine.
+
+Usage::
+
+    python benchmarks/bench_chart.py                 # 40 cells per mechanism (a few min)
+    python benchmarks/bench_chart.py --quick         # 8 cells per mechanism
+    python benchmarks/bench_chart.py --cells 100 --mech 1 --exact
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import time
+from fractions import Fraction
+
+import numpy as np
+
+from legjax.theory import chart, cycle, returnmap
+
+FIELDS = ("iterations", "pieces_first", "pieces_asymptotic", "signature", "status", "period",
+          "multiple_stepping")  # fmt: skip
+RANGES = {1: (-2.0, -0.005, 60), 2: (0.005, 2.5, 60), 3: (0.005, 2.5, 120)}
+GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
+
+
+def _loose_fmax(x, y):
+    return cycle.Fl(max(x.v, y.v), max(x.e, y.e))
+
+
+def _loose_fmin(x, y):
+    return cycle.Fl(min(x.v, y.v), max(x.e, y.e))
+
+
+@contextlib.contextmanager
+def before():
+    """The previous release's enclosures (``fmax``/``fmin`` and ``_REANCHOR``), patched in."""
+    saved = cycle.fmax, cycle.fmin, returnmap.fmax, returnmap._REANCHOR
+    cycle.fmax, cycle.fmin, returnmap.fmax = _loose_fmax, _loose_fmin, _loose_fmax
+    returnmap._REANCHOR = 2.0**-40
+    try:
+        yield
+    finally:
+        cycle.fmax, cycle.fmin, returnmap.fmax, returnmap._REANCHOR = saved
+
+
+def _clear():
+    """Walks and exact shadows are cached per geometry: each path starts cold."""
+    returnmap._walk_cached.cache_clear()
+    returnmap._shadow.cache_clear()
+
+
+def run(mech: int, cells, exact: bool = False) -> list[dict]:
+    lo, hi, n_max = RANGES[mech]
+    kw = dict(nx=2001, n_max=n_max, band=0.05)
+    out = []
+    for v, a in cells:
+        _clear()
+        t0 = time.perf_counter()
+        if exact:
+            g = {k: Fraction(x) for k, x in GEOM.items()}
+            r = chart.classify(mech, Fraction(v), Fraction(a), **kw, **g)
+        else:
+            r = chart.classify(mech, v, a, **kw, **GEOM)
+        out.append({**r, "seconds": time.perf_counter() - t0})
+    return out
+
+
+def _differs(r, s) -> bool:
+    return any(not np.array_equal(np.asarray(r[f]), np.asarray(s[f])) for f in FIELDS)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="8 cells per mechanism")
+    ap.add_argument("--cells", type=int, default=40, help="cells per mechanism (40)")
+    ap.add_argument("--mech", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3])
+    ap.add_argument("--exact", action="store_true", help="also every cell in rationals")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    n = 8 if args.quick else args.cells
+    if n < 1:
+        ap.error("--cells must be >= 1")
+    rows = []
+    for mech in args.mech:
+        lo, hi, _ = RANGES[mech]
+        rng = np.random.default_rng(args.seed + mech)
+        cells = [(float(v), float(a)) for v, a in
+                 zip(rng.uniform(0.0025, 1.0, n), rng.uniform(lo, hi, n), strict=True)]  # fmt: skip
+        now = run(mech, cells)
+        with before():
+            old = run(mech, cells)
+        ref = run(mech, cells, exact=True) if args.exact else old
+        t_now, t_old = (sum(r["seconds"] for r in rs) for rs in (now, old))
+        row = [f"M{mech}", str(n), f"{n / t_old:.1f}", f"{n / t_now:.1f}", f"{t_old / t_now:.1f}x",
+               f"{sum(r['exact_fallback'] for r in old)} / {sum(r['exact_fallback'] for r in now)}",
+               str(sum(_differs(r, s) for r, s in zip(now, ref, strict=True)))]  # fmt: skip
+        if args.exact:
+            t_ex = sum(r["seconds"] for r in ref)
+            row += [f"{n / t_ex:.2f}", f"{t_ex / t_now:.1f}x"]
+        rows.append(row)
+        print(" | ".join(row), flush=True)
+    head = ["chart", "cells", "cells/s before", "cells/s now", "speedup", "fallbacks before / now",
+            "cells differing from " + ("exact" if args.exact else "before")]  # fmt: skip
+    if args.exact:
+        head += ["cells/s exact", "now vs exact"]
+    print("\n| " + " | ".join(head) + " |\n|" + "---|" * len(head))
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+    print("\nOne process, one core, cells back to back (cold caches per cell); the machine may "
+          "be shared.")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -19,11 +19,17 @@ compared: iterations, pieces, signature, status, period, multiple stepping). The
 may be shared: the speedups are ratios measured in one process, back to back; the absolute
 times are as noisy as the machine.
 
+``--grid N`` instead times every cell of an N x N grid spanning the config's ranges (the
+shipped code only) and extrapolates the 400 x 400 chart's wall time on 2 workers from the
+mean cost per cell (cost varies strongly by alpha row: the first M3 rows run every piece
+for all n_max cycles, the rows above D chatter).
+
 Usage::
 
     python benchmarks/bench_chart.py                 # 40 cells per mechanism (a few min)
     python benchmarks/bench_chart.py --quick         # 8 cells per mechanism
     python benchmarks/bench_chart.py --cells 100 --mech 1 --exact
+    python benchmarks/bench_chart.py --grid 10 --mech 3        # 100 cells, cost per alpha row
 """
 
 from __future__ import annotations
@@ -89,6 +95,23 @@ def _differs(r, s) -> bool:
     return any(not np.array_equal(np.asarray(r[f]), np.asarray(s[f])) for f in FIELDS)
 
 
+def grid(mech: int, n: int) -> None:
+    """Time every cell of an n x n grid over the config's ranges; print the cost per alpha
+    row and the 400 x 400 chart's wall time extrapolated to 2 workers."""
+    lo, hi, _ = RANGES[mech]
+    vbar, alpha = np.linspace(0.0025, 1.0, n), np.linspace(lo, hi, n)
+    rows = [run(mech, [(float(v), float(a)) for v in vbar]) for a in alpha]
+    cost = np.array([[r["seconds"] for r in row] for row in rows])  # (alpha, vbar)
+    fb = sum(r["exact_fallback"] for row in rows for r in row)
+    print(f"M{mech} {n} x {n}: seconds per cell by alpha row (mean, max)")
+    for a, row in zip(alpha, cost, strict=True):
+        print(f"  alpha {a:8.4f}: {row.mean():7.3f} {row.max():7.3f}")
+    mean = cost.mean()
+    print(f"mean {mean:.3f} s per cell (sum {cost.sum():.1f} s, fallbacks {fb}): 400 x 400 on 2 "
+          f"workers ~ {400 * 400 * mean / 2 / 3600:.1f} h; per-cell cost share of the first "
+          f"alpha row {cost[0].sum() / cost.sum():.0%}")  # fmt: skip
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="8 cells per mechanism")
@@ -96,7 +119,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mech", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3])
     ap.add_argument("--exact", action="store_true", help="also every cell in rationals")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grid", type=int, default=0, metavar="N", help="time an N x N grid")
     args = ap.parse_args(argv)
+    if args.grid:
+        for mech in args.mech:
+            grid(mech, args.grid)
+        return 0
     n = 8 if args.quick else args.cells
     if n < 1:
         ap.error("--cells must be >= 1")

@@ -348,7 +348,8 @@ class Oracle:
         # guarded: exact_form(prefix) -> the exact form (in x0) of the comparison that follows
         # the signs ``prefix`` of the current cycle (set per cycle by the caller); n0: where
         # the current cycle starts in ``trace``
-        self.exact_form: Callable[[tuple[int, ...]], Aff] | None = None
+        # (and the exact probe point, to replay the rest of the cycle in one go: _Shadow)
+        self.exact_form: Callable[..., Aff] | None = None
         self.n0 = 0
         self._x_exact = None
         # guarded: the roots (hi_form tuples) within the bounds of the nearest one; the
@@ -383,7 +384,7 @@ class Oracle:
             return self._float_decide(h)
         except Undecided:
             # too close to call: the same comparison, its chain redone in rationals
-            he = self.exact_form(tuple(self.trace[self.n0 :]))
+            he = self.exact_form(tuple(self.trace[self.n0 :]), self.x_exact())
             return self._exact_decide(h, he)
 
     def _float_decide(self, h: Aff) -> int:

@@ -174,17 +174,27 @@ class _Shadow:
             self.maps[key] = (out.x, out.prot, t)
         return self.maps[key]
 
-    def form(self, state: Aff, prot: bool, prefix: tuple[int, ...]) -> Aff:
+    def form(self, state: Aff, prot: bool, prefix: tuple[int, ...], x=None) -> Aff:
         """The exact form (affine in x0) of the comparison that follows the decisions
-        ``prefix`` in a cycle started from the exact state ``state`` with color ``prot``."""
+        ``prefix`` in a cycle started from the exact state ``state`` with color ``prot``.
+
+        x: the exact probe point. Given with a long prefix (a chattering cycle, whose
+        comparisons often all tie), the replay goes on to the end of the cycle, deciding the
+        comparisons after ``prefix`` exactly at x, and caches their forms too: the next
+        undecided comparison of the same cycle then costs nothing instead of a replay from
+        the cycle's start (each replay costs its prefix, a cycle of n ties O(n^2)). A form
+        depends on its prefix alone, so a continuation that decides otherwise than the
+        guarded cycle later does only caches forms nobody asks for."""
         key = (prot, prefix)
         if key not in self.forms:
             y = Aff(Fraction(0), Fraction(1))
+            go_on = (state, x) if x is not None and len(prefix) >= _CONTINUE else None
+            orc = _Replay(prefix, stop=True, forms=(self.forms, prot, go_on))
             try:
-                one_cycle(self.g, self.segs, y, prot, _Replay(prefix, stop=True), self.max_events)
+                one_cycle(self.g, self.segs, y, prot, orc, self.max_events)
             except _Found as f:
                 self.forms[key] = f.h
-            else:
+            if key not in self.forms:
                 raise AssertionError("the replayed cycle made fewer comparisons than recorded")
         return _compose(self.forms[key], state)
 
@@ -200,19 +210,38 @@ class _Found(Exception):  # noqa: N818  (not an error: the form a replay stops a
         self.h = h
 
 
+# a prefix at least this long (a chattering cycle) is replayed on to the cycle's end
+_CONTINUE = 8
+
+
 class _Replay:
     """An oracle that returns recorded signs (``Oracle.trace``) in order; ``stop``: at the
-    first comparison past them, raise ``_Found`` with its form (f - g, affine in y)."""
+    first comparison past them, raise ``_Found`` with its form (f - g, affine in y).
 
-    def __init__(self, signs, stop: bool = False):
-        self.it, self.stop = iter(signs), stop
+    forms: (cache, color, go_on) of ``_Shadow.form``; with go_on = (exact state, exact probe
+    point) the comparisons past the signs are decided exactly there (as ``Oracle`` decides
+    them exactly: the sign at x, ties by the slope) and their forms cached by prefix."""
+
+    def __init__(self, signs, stop: bool = False, forms=None):
+        self.signs, self.stop, self.forms = tuple(signs), stop, forms
+        self.done: list[int] = []
 
     def _next(self, f, g) -> int:
-        sg = next(self.it, None)
-        if sg is None:
-            if self.stop:
-                raise _Found(f - g)
+        i = len(self.done)
+        if i < len(self.signs):
+            sg = self.signs[i]
+        elif self.forms is not None and self.forms[2] is not None:
+            cache, prot, (state, x) = self.forms
+            h = f - g
+            cache.setdefault((prot, tuple(self.done)), h)
+            he = _compose(h, state)
+            v = he.a + he.b * x
+            sg = (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+        elif self.stop:
+            raise _Found(f - g)
+        else:
             raise AssertionError("the replayed cycle made more comparisons than recorded")
+        self.done.append(sg)
         return sg
 
     def lt(self, f, g) -> bool:
@@ -256,8 +285,9 @@ class _Chain:
         return _compose(self.shadow.cycle(*self.keys[k])[2], self.state(k))
 
     def form(self, k: int, prot: bool):
-        """prefix -> the exact form of the comparison after ``prefix`` in cycle k."""
-        return lambda prefix: self.shadow.form(self.state(k), prot, prefix)
+        """(prefix, exact probe point or None) -> the exact form of the comparison after
+        ``prefix`` in cycle k."""
+        return lambda prefix, x=None: self.shadow.form(self.state(k), prot, prefix, x)
 
     def values(self, k: int, onset: bool):
         """() -> the exact (slope, intercept, first onset time) after k cycles."""

@@ -70,8 +70,9 @@ def test_fmax_of_a_certain_order_keeps_the_tight_bound():
 
 # M3 cells, full chart settings (nx 2001, n_max 120): region I (limit, below 2 vbar), above
 # 2 vbar (limit), region III's periodic orbits; before the fix every one fell back to
-# rationals (measured by benchmarks/bench_chart.py, docs/chart.md)
-M3_CELLS = [(0.754, 1.216), (0.951, 1.972), (0.551, 1.877), (0.425, 1.011)]
+# rationals (measured by benchmarks/bench_chart.py, docs/chart.md); and a chattering cell
+# above D (its cycles' ties replayed in rationals: _Shadow.form's continuation)
+M3_CELLS = [(0.754, 1.216), (0.951, 1.972), (0.551, 1.877), (0.425, 1.011), (0.446, 2.5)]
 
 
 @pytest.mark.parametrize(("v", "a"), M3_CELLS)
@@ -117,3 +118,23 @@ def test_chart_grid_equals_the_exact_cells(mech, vbar, alpha, n_max):
             if _differing(got, want):
                 bad.append((v, a, _differing(got, want)))
     assert bad == []
+
+
+def test_continued_replay_caches_the_forms_a_fresh_replay_gives(monkeypatch):
+    """A chattering M3 cycle (alpha3 = 2.5 > D: the PEP above the AEP) replayed once to its
+    end from the empty prefix, deciding every comparison exactly at the probe point, caches
+    a form for every prefix it passes; each must equal the form a fresh replay from the
+    cycle's start gives for that prefix (the definition of the cache). Catches a
+    continuation that files a form under the wrong prefix or color (off by one comparison)."""
+    from legjax.theory import returnmap as rm
+    from legjax.theory.cycle import Aff
+
+    monkeypatch.setattr(rm, "_CONTINUE", 0)
+    g = rm.geometry(3, Fl(0.446), Fl(2.5))
+    state = Aff(F(0), F(1))
+    for x in (F(-1), F(1, 3)):
+        cont = rm._Shadow(g, 64)
+        cont.form(state, False, (), x)
+        assert len(cont.forms) >= 16  # a long (chattering) cycle
+        for (prot, prefix), h in cont.forms.items():
+            assert rm._Shadow(g, 64).form(state, prot, prefix) == h

@@ -329,13 +329,31 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
             return _may_be_zero(d) and exact_equal()
         return d <= (0 if exact else TOL)
 
+    def below(d, p: int, t: float) -> bool:
+        """d <= t for d the delta to the state p cycles back. Guarded floats undecided on the
+        bounds the states carried through the cycles retry on the exact states (``_Chain``),
+        rounded once; still undecided (or within an ulp of t, where exact arithmetic's
+        float(delta) may round onto t) raises ``Undecided``."""
+        try:
+            return d <= t
+        except Undecided:
+            if chain is None:
+                raise
+        k = len(states)
+        ex = chain.state(k) - chain.state(k - p)
+        d = _delta((Aff(_fl(ex.a), _fl(ex.b)), new[1]), (Aff(_fl(Fraction(0)), _fl(Fraction(0))),
+                   states[-p][1]), orc.lo, orc.hi)  # fmt: skip
+        if d != math.inf and abs(d.v - t) <= 2 * math.ulp(t) + _SAFETY * d.e:
+            raise Undecided(d, t)
+        return d <= t
+
     def back(p: int, d=None) -> bool:
         """The new state (after k cycles) equals the one p cycles back: exactly for p = 1
         (Sigma^(l+1) = Sigma^l; plain floats: delta 0), to TOL for a period p >= 2 in every
         arithmetic (a periodic limit, as "limit" is for p = 1)."""
         d = _delta(new, states[-p], orc.lo, orc.hi) if d is None else d
         if p > 1:
-            return d <= TOL
+            return below(d, p, TOL)
         k = len(states)
         if chain is None:
             return d == 0
@@ -358,12 +376,12 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         if back(1, delta) or (not exact and delta <= TOL and prev_delta > 1e-9):
             status, n_it = "finite", k
             break
-        if detect and delta <= TOL:
+        if detect and below(delta, 1, TOL):
             status, n_it = "limit", k
             break
         # a fixed point with a multiplier near -1 returns to within TOL of its state two
         # cycles back long before one cycle back: only a clear period-1 motion is periodic
-        if detect and delta > 1e-6:
+        if detect and not below(delta, 1, 1e-6):
             p = next((p for p in range(2, min(8, len(states)) + 1) if back(p)), None)
             if p is not None:
                 status, n_it, q = "periodic", p, sum(onsets_hist[-p:])

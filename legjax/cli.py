@@ -98,9 +98,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="recompute, even over an OUT of another kind or config")  # fmt: skip
     r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs",
                        description="Every figure panel of the paper as PNGs. The full run "
-                       "(the shipped configs) takes about 85 minutes on 2 cores, 72 of them "
-                       "the 400 x 400 M3 chart (docs/reproduction.md); --quick about 1 "
-                       "minute.")  # fmt: skip
+                       "(the shipped configs) takes hours on 2 cores, most of it the 400 x "
+                       "400 M3 chart (docs/reproduction.md); --quick about 1 minute. Ends "
+                       "with a table of wall times per figure.")  # fmt: skip
     r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
                    "cores (run in CI)")  # fmt: skip
     r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "

@@ -117,7 +117,61 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--start", help="start family of the figure (default: the first common)")
     c.add_argument("--alpha", type=float, help="alpha of the figure (default: the first common)")
     _add_figure(sub)
+    _add_states(sub)
     return p
+
+
+def _add_states(sub) -> None:
+    """``legjax states CONFIG --vbar V``: phase states of a network's return map."""
+    st = _config_verb(sub, "states", "phase states of a network's return map at the "
+                      "reference leg's onsets (legjax.theory.netmap)", "also write the states "
+                      "over every --vbar and --alpha to this netCDF file")  # fmt: skip
+    st.add_argument("--vbar", type=_values(float), required=True, help="speed(s), comma-separated")
+    st.add_argument("--alpha", type=_values(float), help="sweep.alpha value(s) (scale factors "
+                    "of a network's swept groups; default: the config's first)")  # fmt: skip
+    st.add_argument("--starts", type=int, default=50, help="random starts (default 50)")
+    st.add_argument("--seed", type=int, help="seed of the starts (default: sweep.ic.seed)")
+    st._negative_number_matcher = re.compile(r"^-\.?\d")  # "--alpha -0.5" (as plot)
+
+
+def _states(args) -> int:
+    import numpy as np
+
+    import legjax
+    from legjax.theory import netmap
+
+    cfg = _config(args)
+    vbar, alpha = args.vbar, args.alpha or [float(cfg.alpha[0])]
+    if not vbar or min(vbar) <= 0:
+        raise legjax.ConfigError(f"--vbar must be > 0, got {args.vbar}")
+    if args.starts < 1:
+        raise legjax.ConfigError(f"--starts must be >= 1, got {args.starts}")
+    bar, progress = _bar(args, len(vbar) * len(alpha), "slice", "states")
+    try:
+        ds = netmap.sweep(cfg, vbar, alpha, starts=args.starts, seed=args.seed, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    for a in range(ds.sizes["alpha"]):
+        for v in range(ds.sizes["vbar"]):
+            d = ds.isel(alpha=a, vbar=v)
+            print(f"vbar {float(d.vbar):.4g} alpha {float(d.alpha):.4g} (reference "
+                  f"{ds.attrs['reference']}, {ds.attrs['starts']} starts): "
+                  f"{int(d.n_attracting)} attracting, {int(d.n_stable)} stable, "
+                  f"{int(d.n_half_stable)} half-stable, {int(d.n_neutral)} neutral, "
+                  f"{int(d.n_unstable)} unstable; unresolved {float(d.unresolved):.2f}"
+                  )  # fmt: skip
+            for k in np.flatnonzero(d.classification.values != ""):
+                s = d.isel(state=k)
+                ph = " ".join(
+                    f"{leg} {p:.4f}" for leg, p in zip(ds.leg.values, s.phase.values, strict=True)
+                )
+                print(f"  {str(s.classification.values):<11} basin {float(s.basin):.2f} "
+                      f"period {int(s.period)} rho {float(s.rho):.4f}  {ph}")  # fmt: skip
+    if args.output:
+        ds.to_netcdf(args.output, engine="h5netcdf")
+        print(f"wrote {args.output}")
+    return 0
 
 
 def _config_verb(sub, name: str, help: str, out_help: str) -> argparse.ArgumentParser:
@@ -768,7 +822,7 @@ def _main(argv: list[str]) -> int:
         log.debug("XLA CPU devices: %s", n or "unchanged")
         verbs = {"sweep": _sweep, "plot": _plot, "info": _info, "compare": _compare,
                  "theory": _theory, "figure": _figure, "chart": _chart,
-                 "reproduce": _reproduce}  # fmt: skip
+                 "reproduce": _reproduce, "states": _states}  # fmt: skip
         return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)

@@ -509,10 +509,19 @@ def _converge(walk: _Walk, key, s, n_max: int, pieces: dict) -> list[Return] | N
     return None
 
 
-def _sides(walk: _Walk, orbit: list[Return], A, lam, vecs) -> tuple:
+def _limit(orbit: list[Return]) -> np.ndarray:
+    """The orbit's point: the fixed point of its pieces when that lies within 1e-6 of the
+    iterate (an iteration converging onto a piece's edge stops SAME short of it), else the
+    iterate."""
+    s0 = orbit[0].s
+    sx = _solve(*_compose(orbit))
+    return sx if sx is not None and np.max(np.abs(sx - s0), initial=0.0) < 1e-6 else s0
+
+
+def _sides(walk: _Walk, orbit: list[Return], s0, lam, vecs) -> tuple:
     """Per real eigenvector v of A: the multipliers v . A_side v of the pieces on either side
-    of the fixed point along v (None where the map jumps there)."""
-    s0, key, p = orbit[0].s, orbit[0].key_in, len(orbit)
+    of the fixed point s0 along v (None where the map jumps there)."""
+    key, p = orbit[0].key_in, len(orbit)
     out = []
     for k in range(len(lam)):
         if abs(lam[k].imag) > 1e-12:
@@ -554,7 +563,8 @@ def _state(walk: _Walk, orbit: list[Return], count: int, n_starts: int, legs) ->
     lam, vecs = np.linalg.eig(A) if len(A) else (np.zeros(0, complex), np.zeros((0, 0)))
     order = np.argsort(-np.abs(lam), kind="stable")
     lam, vecs = lam[order], vecs[:, order]
-    sides = _sides(walk, orbit, A, lam, vecs)
+    s0 = _limit(orbit)
+    sides = _sides(walk, orbit, s0, lam, vecs)
     T = sum(r.period for r in orbit)
     phased = [i for i in range(walk.L) if i != walk.ref]
     multi = sorted({legs[i] for r in orbit for i in phased if len(r.onsets[i]) > 1})
@@ -572,7 +582,7 @@ def _state(walk: _Walk, orbit: list[Return], count: int, n_starts: int, legs) ->
     return State(
         classification=_classify(lam, sides), period=len(orbit), multipliers=lam, sides=sides,
         basin=count / max(n_starts, 1), phases=ph, phased=tuple(legs[i] for i in phased),
-        multi=tuple(multi), s=orbit[0].s.copy(), coords=walk.names, prot=orbit[0].key_in[0],
+        multi=tuple(multi), s=s0.copy(), coords=walk.names, prot=orbit[0].key_in[0],
         period_time=T, continuum=bool(np.any(np.abs(np.abs(lam) - 1) <= 1e-9)),
         key=orbit[0].key_in,
     )  # fmt: skip

@@ -659,9 +659,33 @@ def analyse(sy: System, *, starts=50, seed: int = 0, n_max: int = 400,
         got = None if sx is None else _verify(walk, [r], sx)
         if got is not None and _match(groups, got) is None:
             groups.append(dict(orbit=got, count=0, continuum=False))
-    out = [_state(walk, g["orbit"], g["count"], len(x0), sy.legs) for g in groups]
+    out = _merge([_state(walk, g["orbit"], g["count"], len(x0), sy.legs) for g in groups])
     out.sort(key=lambda st: (-st.basin, CLASSES.index(st.classification)))
     return Analysis(out, len(x0), unresolved, solved)
+
+
+def _merge(found: list[State]) -> list[State]:
+    """One state per phase state: orbits of one class whose phases agree to 1e-6 on every leg
+    (NaN with NaN) are one periodic motion seen through different section keys (a leg
+    switching at the reference's very instant lands on either side of the tie: the in-phase
+    states, and vbar = 1 where a half cycle is exactly D / v_p); their basins add up, the
+    representative is the one with the larger basin (ties: the shorter period). Points of a
+    neutral continuum are never merged this way (their phases differ)."""
+    out: list[State] = []
+    for st in sorted(found, key=lambda s: (-s.basin, s.period)):
+        for k, o in enumerate(out):
+            d = np.abs(np.mod(st.phases - o.phases + 0.5, 1.0) - 0.5)
+            same_nan = np.array_equal(np.isnan(st.phases), np.isnan(o.phases))
+            if (
+                o.classification == st.classification
+                and same_nan
+                and np.all(np.nan_to_num(d) <= 1e-6)
+            ):
+                out[k] = o._replace(basin=o.basin + st.basin)
+                break
+        else:
+            out.append(st)
+    return out
 
 
 def states(cfg, vbar: float, *, starts=50, seed: int | None = None, scale: float | None = None,

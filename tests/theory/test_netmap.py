@@ -188,3 +188,14 @@ def test_hexapod_states_have_the_sweeps_cross_body_phases(vbar):
         assert abs(ph["L2"] - vbar / (vbar + 1)) < 1e-9
         assert abs(ph["L1"] - (2 * vbar / (vbar + 1)) % 1) < 1e-9
         assert abs(ph["R3"] - 0.5) < 0.05
+
+
+def test_one_motion_seen_through_a_tie_is_one_state():
+    """Catches a phase state counted twice because a leg switches at the reference's very
+    instant (the section key then depends on the side of the tie): at vbar = 1 a half cycle
+    is exactly D / v_p, so in the two-way M3 pair's anti-phase motion L2 starts retracting
+    at L1's onset; the pair is symmetric under exchanging the legs, so there is one
+    anti-phase state (phase 1/2), reached from every start."""
+    an = nm.analyse(two_way_m3(0.5, 1.0), starts=6, seed=0)
+    (st,) = an.states
+    assert st.classification == "stable" and st.basin == 1.0 and abs(st.phases[0] - 0.5) < 1e-12

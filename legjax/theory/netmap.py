@@ -95,7 +95,9 @@ class State(NamedTuple):
     basin: fraction of the starts that reach it (0 for states found by solving). phases:
     (P,) relative phase of each phased leg (``phased``), onset time over the reference cycle's
     own length, NaN where a leg has no onset or several in that cycle (``multi`` names
-    those with several). s: (n,) section coordinates (``coords``), prot: (L,) velocity flags.
+    those with several); exact where the orbit reaches its state, within about SAME where
+    it converges geometrically onto a piece's edge (a half-stable point, a tie).
+    s: (n,) section coordinates (``coords``), prot: (L,) velocity flags.
     period_time: time of the p returns. continuum: True when a multiplier is 1 (the state is
     one point of a set of fixed points). key: the discrete key of the section ``s``.
     """
@@ -565,6 +567,9 @@ def _state(walk: _Walk, orbit: list[Return], count: int, n_starts: int, legs) ->
     lam, vecs = lam[order], vecs[:, order]
     s0 = _limit(orbit)
     sides = _sides(walk, orbit, s0, lam, vecs)
+    at = _chain(walk, orbit[0].key_in, s0, len(orbit)) if s0 is not orbit[0].s else None
+    if at is not None and at[-1].key_out == orbit[0].key_in:
+        orbit = at  # phases and times at the limit (continuous across an edge or a tie)
     T = sum(r.period for r in orbit)
     phased = [i for i in range(walk.L) if i != walk.ref]
     multi = sorted({legs[i] for r in orbit for i in phased if len(r.onsets[i]) > 1})

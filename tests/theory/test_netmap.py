@@ -195,7 +195,8 @@ def test_one_motion_seen_through_a_tie_is_one_state():
     instant (the section key then depends on the side of the tie): at vbar = 1 a half cycle
     is exactly D / v_p, so in the two-way M3 pair's anti-phase motion L2 starts retracting
     at L1's onset; the pair is symmetric under exchanging the legs, so there is one
-    anti-phase state (phase 1/2), reached from every start."""
+    anti-phase state (phase 1/2), reached from every start. (One side of the tie is
+    approached geometrically, so its phase is the iterate's: within 1e-8.)"""
     an = nm.analyse(two_way_m3(0.5, 1.0), starts=6, seed=0)
     (st,) = an.states
-    assert st.classification == "stable" and st.basin == 1.0 and abs(st.phases[0] - 0.5) < 1e-12
+    assert st.classification == "stable" and st.basin == 1.0 and abs(st.phases[0] - 0.5) < 1e-8

@@ -479,7 +479,7 @@ def _converge(walk: _Walk, key, s, n_max: int, pieces: dict) -> list[Return] | N
     the orbit's returns, or None (no section, or no convergence in ``n_max`` returns).
     Every piece met is recorded in ``pieces`` ((key, sig) -> one Return on it)."""
     hist: list[Return] = []
-    tried: set = set()
+    tried: dict = {}
     for _ in range(n_max):
         r = walk.step(key, s)
         if r is None:
@@ -494,30 +494,54 @@ def _converge(walk: _Walk, key, s, n_max: int, pieces: dict) -> list[Return] | N
                 and r.key_out == hist[-p].key_in
                 and all(hist[-i].sig == hist[-i - p].sig for i in range(1, p + 1))
             ):
-                # a fixed point outside its piece (on an edge: approached, never reached)
-                # stays outside: each cycle of pieces is solved once
-                cyc = (hist[-p].key_in, tuple(h.sig for h in hist[-p:]))
-                if cyc in tried:
-                    continue
-                tried.add(cyc)
-                A, b = _compose(hist[-p:])
-                if np.max(np.abs(np.linalg.eigvals(A)), initial=0.0) >= 1:
-                    continue  # iteration converges to contracting pieces' points only
-                sx = _solve(A, b)
-                got = None if sx is None else _verify(walk, hist[-p:], sx)
+                got = _shortcut(walk, hist, p, tried)
                 if got is not None:
                     return got
         key, s = r.key_out, r.s1
     return None
 
 
+def _shortcut(walk: _Walk, hist: list[Return], p: int, tried: dict) -> list[Return] | None:
+    """The orbit of the last p pieces' fixed point sx if the iteration goes there: sx in the
+    pieces (``_verify``), or, once the cycle of pieces has repeated 3 times and the iterate is
+    within 1e-2 of sx, sx on the pieces' closure (an edge, a tie: the point 1e-6 from sx
+    towards the iterate takes the same pieces; they are convex, being cut out by linear
+    inequalities in s, so the segment to sx lies in them) — then the orbit from that point.
+    Each cycle of pieces is solved once (``tried``: cycle -> sx, None or "edge" if refuted)."""
+    cyc = (hist[-p].key_in, tuple(h.sig for h in hist[-p:]))
+    if cyc not in tried:
+        A, b = _compose(hist[-p:])
+        # iteration converges to contracting pieces' points only
+        contracting = np.max(np.abs(np.linalg.eigvals(A)), initial=0.0) < 1
+        sx = _solve(A, b) if contracting else None
+        tried[cyc] = sx
+        got = None if sx is None else _verify(walk, hist[-p:], sx)
+        if got is not None:
+            return got
+    sx = tried[cyc]
+    if not isinstance(sx, np.ndarray) or len(hist) < 3 * p:
+        return None
+    if any(hist[-i].sig != hist[-i - 2 * p].sig for i in range(1, p + 1)):
+        return None
+    d = hist[-p].s - sx  # hist[-p].s starts the cycle: it lies in its pieces
+    dist = float(np.max(np.abs(d), initial=0.0))
+    if not 0 < dist < 1e-2:
+        return None
+    # 1e-6 from sx, not closer: on a tie two events within tie_tol of each other merge into
+    # one instant already ~1e-8 from sx (a different event sequence by construction)
+    got = _verify(walk, hist[-p:], sx + d * (min(1e-6, dist / 2) / dist))
+    if got is None:
+        tried[cyc] = "edge"  # sx is not on the closure: do not try again
+    return got
+
+
 def _limit(orbit: list[Return]) -> np.ndarray:
-    """The orbit's point: the fixed point of its pieces when that lies within 1e-6 of the
+    """The orbit's point: the fixed point of its pieces when that lies within 1e-5 of the
     iterate (an iteration converging onto a piece's edge stops SAME short of it), else the
     iterate."""
     s0 = orbit[0].s
     sx = _solve(*_compose(orbit))
-    return sx if sx is not None and np.max(np.abs(sx - s0), initial=0.0) < 1e-6 else s0
+    return sx if sx is not None and np.max(np.abs(sx - s0), initial=0.0) < 1e-5 else s0
 
 
 def _sides(walk: _Walk, orbit: list[Return], s0, lam, vecs) -> tuple:

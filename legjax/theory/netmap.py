@@ -45,6 +45,7 @@ CLASSES = ("stable", "half-stable", "neutral", "unstable")
 ATTRACTING = ("stable", "half-stable", "neutral")
 SAME = 1e-9  # two section states closer than this (max norm) are one
 EPS_SIDE = 1e-7  # step of the one-sided multipliers (well inside a piece, far above rounding)
+MAX_PERIOD = 16  # longest periodic orbit looked for (returns of the reference)
 
 
 class System(NamedTuple):
@@ -475,7 +476,8 @@ def _verify(walk: _Walk, template: list[Return], s) -> list[Return] | None:
 
 
 def _converge(walk: _Walk, key, s, n_max: int, pieces: dict) -> list[Return] | None:
-    """Iterate the map from (key, s) until it reaches a fixed point or a p-cycle (p <= 8):
+    """Iterate the map from (key, s) until it reaches a fixed point or a p-cycle
+    (p <= MAX_PERIOD):
     the orbit's returns, or None (no section, or no convergence in ``n_max`` returns).
     Every piece met is recorded in ``pieces`` ((key, sig) -> one Return on it)."""
     hist: list[Return] = []
@@ -486,7 +488,7 @@ def _converge(walk: _Walk, key, s, n_max: int, pieces: dict) -> list[Return] | N
             return None
         hist.append(r)
         pieces.setdefault((r.key_in, r.sig), r)
-        for p in range(1, min(8, len(hist)) + 1):
+        for p in range(1, min(MAX_PERIOD, len(hist)) + 1):
             if r.key_out == hist[-p].key_in and _close(r.s1, hist[-p].s):
                 return _verify(walk, hist[-p:], hist[-p].s) or hist[-p:]
             if (

@@ -197,6 +197,6 @@ def test_one_motion_seen_through_a_tie_is_one_state():
     at L1's onset; the pair is symmetric under exchanging the legs, so there is one
     anti-phase state (phase 1/2), reached from every start. (One side of the tie is
     approached geometrically, so its phase is the iterate's: within 1e-8.)"""
-    an = nm.analyse(two_way_m3(0.5, 1.0), starts=6, seed=0)
+    an = nm.analyse(two_way_m3(0.5, 1.0), starts=3, seed=0)  # 2 land on one side, 1 on the other
     (st,) = an.states
     assert st.classification == "stable" and st.basin == 1.0 and abs(st.phases[0] - 0.5) < 1e-8

@@ -122,7 +122,8 @@ def test_version_and_no_arguments(capsys):
 
 VERBS = [["sweep", "c.toml"], ["theory", "c.toml"], ["chart", "c.toml"], ["plot", "x.nc"],
          ["info", "x.nc"], ["compare", "a.nc", "b.nc"], ["reproduce"],
-         ["figure", "fig3"], ["figure", "gait", "c.toml", "--vbar", "0.5"]]  # fmt: skip
+         ["figure", "fig3"], ["figure", "gait", "c.toml", "--vbar", "0.5"],
+         ["states", "c.toml", "--vbar", "0.5"]]  # fmt: skip
 
 
 @pytest.mark.parametrize("argv", VERBS, ids=lambda a: "-".join(a[:2]))

@@ -24,6 +24,7 @@ combined mechanism several).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -172,15 +173,24 @@ class _Ev(NamedTuple):
     onsets: jax.Array
     first: jax.Array
     chatter: jax.Array
+    free: jax.Array  # () bool, L2 has moved as an uncoupled leg so far (``_cycle``)
 
 
-def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
+def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
     """``one_cycle`` with the segments ``g`` precomputed (they are the same every cycle); an
     inactive cycle (``active`` False) processes nothing and returns the state unchanged, at
     the cost of one loop test, so a run with fewer cycles than the batch's static count
-    costs little more than its own."""
+    costs little more than its own.
+
+    Also returns ``free`` (() bool): every switch of the cycle is one an uncoupled leg makes,
+    an AEP or an onset where the PEP is the IPEP itself (a segment with ``pep == ipep``
+    exactly, met from at or above it), and L2 never retracts below the IPEP. L2 then moves
+    as an uncoupled leg for the whole cycle, whose period is exactly ``T1``: in exact
+    arithmetic the cycle ends in the state it started from (an identity piece of Sigma),
+    whatever rounding the float arithmetic of the cycle leaves."""
     dtype = x.dtype
     ur, vp, iaep = p.ur, jnp.asarray(p.vp, dtype), jnp.asarray(p.iaep, dtype)
+    ipep = jnp.asarray(p.ipep, dtype)
     inf = jnp.asarray(jnp.inf, dtype)
     i32 = jnp.int32
 
@@ -192,7 +202,8 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
         lo = pick(g.bounds)
         hi = jnp.where(s0, g.bounds[1], jnp.where(s1, g.bounds[2], g.bounds[3]))
         sl = pick(g.slope)
-        pep = pick(g.pep0) + sl * (e.s - lo)
+        pep0 = pick(g.pep0)
+        pep = pep0 + sl * (e.s - lo)
         tau_seg = hi - e.s
         tau_aep = jnp.maximum((iaep - e.x) / vp, 0)
         closing = ur + sl  # the gap x - pep shrinks at u_r + slope
@@ -210,6 +221,9 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
         # A meeting inside a segment happens at x = pep <= IAEP; only a PEP that jumps above
         # the AEP at a segment start (or one that L2 meets at its AEP) makes chatter.
         chat = onset & (pep + sl * tau > iaep)
+        # The switches of an uncoupled leg: AEPs, and onsets at a PEP that is the IPEP.
+        at_ipep = (sl == 0) & (pep0 == ipep) & (e.x >= pep)
+        free_sw = ~onset | (at_ipep & ~chat)
 
         x_move = jnp.where(e.pinned, e.x, e.x + jnp.where(e.prot, vp, -ur) * tau_seg)
         x_sw = jnp.where(e.prot | chat, iaep, e.x - ur * tau)
@@ -225,6 +239,8 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
             onsets=e.onsets + onset.astype(i32),
             first=jnp.where(onset & (e.onsets == 0), e.s + tau, e.first),
             chatter=e.chatter + (chat | give_up).astype(i32),
+            free=e.free
+            & jnp.where(switch, free_sw, ~give_up & (e.pinned | e.prot | (x_move >= ipep))),
         )
 
     # Every iteration either processes a switch (at most max_events) or ends a segment (3),
@@ -232,14 +248,15 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
     e = _Ev(
         s=jnp.zeros((), dtype), seg=jnp.where(active, 0, 3).astype(i32), x=x, prot=prot,
         pinned=jnp.asarray(False), events=i32(0), onsets=i32(0),
-        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0),
+        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0), free=jnp.asarray(True),
     )  # fmt: skip
     e = jax.lax.while_loop(lambda e: e.seg < 3, body, e)
-    return Cycle(
+    cyc = Cycle(
         x=e.x, prot=e.prot, onsets=e.onsets, first=e.first,
         # A chatter onset stands for infinitely many onsets at one instant: undefined.
         defined=(e.onsets == 1) & (e.chatter == 0), chatter=e.chatter, events=e.events,
     )  # fmt: skip
+    return cyc, e.free
 
 
 def one_cycle(x, prot, p: ExactParams) -> Cycle:
@@ -251,68 +268,179 @@ def one_cycle(x, prot, p: ExactParams) -> Cycle:
     and of the relative phase map (paper Sect. 3).
     """
     x = jnp.asarray(x, jnp.result_type(p.ur))
-    return _cycle(x, jnp.asarray(prot), p, _segments(p, x.dtype), True)
+    return _cycle(x, jnp.asarray(prot), p, _segments(p, x.dtype), True)[0]
 
 
-def run_one(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int) -> ExactResult:
+MAX_PERIOD = 4  # default longest orbit the shortcut detects (``max_period``; 0 = off)
+
+
+class _Past(NamedTuple):
+    """One earlier cycle as the shortcut replays it: its start state (``xbits``: the bits of
+    ``x``, so that -0.0 and 0.0 differ), its end state and what the statistics take from it."""
+
+    xbits: jax.Array
+    prot: jax.Array
+    x_end: jax.Array
+    prot_end: jax.Array
+    onsets: jax.Array
+    chatter: jax.Array
+    defined: jax.Array
+    cos: jax.Array
+    sin: jax.Array
+
+
+def _bits(x):
+    return jax.lax.bitcast_convert_type(x, jnp.int32 if x.dtype == jnp.float32 else jnp.int64)
+
+
+def _replay(x, prot, past: tuple[_Past, ...]):
+    """``(hit, cycle)``: whether the state ``(x, prot)`` at this cycle's start equals, bit for
+    bit, the start state of one of the ``past`` cycles (most recent first, so entry ``j`` is
+    the cycle ``j + 1`` cycles back), and that cycle's ``_Past`` (the most recent match).
+
+    The cycle is a pure function of its start state (``_cycle``: same segments, parameters
+    and arithmetic every cycle), so a match ``p`` cycles back makes the float loop periodic
+    with period ``p`` from here on: replaying entry ``p - 1`` gives exactly, bit for bit, what
+    the event loop would compute. No tolerance is involved."""
+    xb = _bits(x)
+    hit, pick = jnp.asarray(False), past[-1]
+    for e in reversed(past):  # the most recent match wins
+        m = (e.xbits == xb) & (e.prot == prot)
+        hit = hit | m
+        pick = jax.tree_util.tree_map(lambda a, b, m=m: jnp.where(m, a, b), e, pick)
+    return hit, pick
+
+
+class _Out(NamedTuple):
+    """What the statistics take from one cycle of every run of a batch (``_loop``)."""
+
+    x_end: jax.Array
+    prot_end: jax.Array
+    onsets: jax.Array
+    chatter: jax.Array
+    defined: jax.Array
+    cos: jax.Array
+    sin: jax.Array
+
+
+def _events(x, prot, p: ExactParams, g: _Seg, active, snap_free: bool) -> _Out:
+    """One cycle of every run through the event loop (``_cycle`` vmapped), reduced to
+    ``_Out``. ``snap_free``: an uncoupled cycle (``_cycle``'s ``free``) ends exactly where it
+    started, so its end state is taken as the start state, not the float one, which can drift
+    by an ulp a cycle on Sigma's identity pieces (the next cycle then repeats this one bit for
+    bit). A float end state in the other mode means that rounding put an onset on the wrong
+    side of a cycle boundary (L2 at the IPEP at s = 0 or T1): that cycle is not snapped."""
+    cyc, free = jax.vmap(_cycle)(x, prot, p, g, active)
+    ang = (2 * math.pi) * (cyc.first / g.t1)
+    x_end = jnp.where(free & (cyc.prot == prot), x, cyc.x) if snap_free else cyc.x
+    return _Out(x_end, cyc.prot, cyc.onsets, cyc.chatter, cyc.defined, jnp.cos(ang),
+                jnp.sin(ang))  # fmt: skip
+
+
+def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int):
+    """``run_batch`` plus ``settled`` ((runs,) int32: the first cycle the shortcut replayed,
+    -1 if none). Written over the whole batch (leading run axis) rather than vmapped, so that
+    a cycle in which no run needs the event loop (all replayed or past their window) skips
+    it, cos and sin included, and the loop stops after the batch's last window cycle."""
+    dtype = x.dtype
+    g = jax.vmap(lambda q: _segments(q, dtype))(p)
+    i32 = jnp.int32
+    zi, zf, no = jnp.zeros_like(k_hi), jnp.zeros_like(x), jnp.zeros_like(prot)
+    # L2's position is never NaN, so these entries never match.
+    empty = _Past(jnp.full_like(_bits(x), _bits(jnp.asarray(jnp.nan, dtype))), no, zf, no,
+                  zi, zi, no, zf, zf)  # fmt: skip
+
+    def body(k, carry):
+        x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter, past, settled = carry
+        if max_period:
+            hit, old = _replay(x, prot, past)
+            hit = hit & (k <= k_hi)  # after the window the state stays put, as without it
+        else:
+            hit, old = jnp.zeros_like(prot), empty
+        active = (k <= k_hi) & ~hit
+        idle = _Out(x, prot, zi, zi, no, zf, zf)  # no run active: the event loop's result
+        run = functools.partial(_events, snap_free=max_period > 0)
+        new = jax.lax.cond(jnp.any(active), run, lambda *a: idle, x, prot, p, g, active)
+        cur = _Out(*(jnp.where(hit, a, b) for a, b in zip(old[2:], new, strict=True)))
+        win = (k >= k_lo) & (k <= k_hi)
+        ok = win & cur.defined
+        return (
+            cur.x_end, cur.prot_end,
+            s_cos + jnp.where(ok, cur.cos, 0), s_sin + jnp.where(ok, cur.sin, 0),
+            cycles + ok.astype(i32), undefined + (win & ~cur.defined).astype(i32),
+            on1 + win.astype(i32), on2 + jnp.where(win, cur.onsets, 0),
+            chatter + jnp.where(win, cur.chatter, 0),
+            (_Past(_bits(x), prot, *cur), *past[:-1]) if max_period else past,
+            jnp.where((settled < 0) & hit, k, settled).astype(i32),
+        )  # fmt: skip
+
+    past = (empty,) * max_period
+    carry = (x, prot, zf, zf, zi, zi, zi, zi, zi, past, zi - 1)
+    # Cycles after the batch's last window cycle change nothing (the state stays put).
+    n = jnp.minimum(jnp.max(k_hi, initial=-1) + 1, n_cycles)
+    x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter, _, settled = jax.lax.fori_loop(
+        0, n, body, carry
+    )
+    phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
+    out = ExactResult(
+        phase=phase[:, None], resultant=resultant[:, None], cycles=cycles[:, None],
+        undefined=undefined[:, None], onsets=jnp.stack([on1, on2], axis=-1), chatter=chatter,
+        x=jnp.stack([jnp.full_like(x, p.ipep), x], axis=-1),
+        prot=jnp.stack([jnp.ones_like(prot), prot], axis=-1),
+    )  # fmt: skip
+    return out, settled
+
+
+def run_one(
+    x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int, max_period: int = MAX_PERIOD
+) -> ExactResult:
     """Propagate one run over ``n_cycles`` cycles of L1 and reduce it to statistics.
 
     x, prot: () L2's initial state at t = 0 (L1 at IPEP, protracting).
     k_lo, k_hi: () int32, first and last window cycle of this run (``window_cycles``);
         cycles after ``k_hi`` are skipped, so the final state is at ``(k_hi + 1) T1``.
     n_cycles: static cycle count, at least ``k_hi + 1`` for every run of a batch.
+    max_period: static, the periodic-orbit shortcut (``docs/exact.md``): once L2's state at a
+        cycle start equals, bit for bit, its state 1..``max_period`` cycles earlier, the
+        float loop is periodic, and the cycles that follow are replayed from the stored
+        period instead of running the event loop (bit for bit what the event loop gives);
+        an uncoupled cycle ends in its exact start state (``_events``). 0 turns both off.
     """
-    dtype = x.dtype
-    g = _segments(p, dtype)
-    t1 = g.t1
-    i32 = jnp.int32
-    zi, zf = i32(0), jnp.zeros((), dtype)
-
-    def body(k, carry):
-        x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter = carry
-        cyc = _cycle(x, prot, p, g, k <= k_hi)
-        win = (k >= k_lo) & (k <= k_hi)
-        ok = win & cyc.defined
-        ang = (2 * math.pi) * (jnp.where(ok, cyc.first, 0) / t1)
-        return (
-            cyc.x, cyc.prot,
-            s_cos + jnp.where(ok, jnp.cos(ang), 0), s_sin + jnp.where(ok, jnp.sin(ang), 0),
-            cycles + ok.astype(i32), undefined + (win & ~cyc.defined).astype(i32),
-            on1 + win.astype(i32), on2 + jnp.where(win, cyc.onsets, 0),
-            chatter + jnp.where(win, cyc.chatter, 0),
-        )  # fmt: skip
-
-    carry = (x, prot, zf, zf, zi, zi, zi, zi, zi)
-    x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter = jax.lax.fori_loop(
-        0, n_cycles, body, carry
-    )
-    phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
-    return ExactResult(
-        phase=phase[None], resultant=resultant[None], cycles=cycles[None],
-        undefined=undefined[None], onsets=jnp.stack([on1, on2]), chatter=chatter,
-        x=jnp.stack([jnp.asarray(p.ipep, dtype), x]), prot=jnp.stack([jnp.asarray(True), prot]),
-    )  # fmt: skip
+    one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], (x, prot, p, k_lo, k_hi))
+    out = run_batch(*one, n_cycles=n_cycles, max_period=max_period)
+    return jax.tree_util.tree_map(lambda a: a[0], out)
 
 
-def run_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int) -> ExactResult:
-    """``run_one`` vmapped over a leading run axis of every array leaf. Not jitted: see
+def run_batch(
+    x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int, max_period: int = MAX_PERIOD
+) -> ExactResult:
+    """``run_one`` over a leading run axis of every array leaf. Not jitted: see
     ``compiled_batch``."""
-    fn = lambda *a: run_one(*a, n_cycles=n_cycles)  # noqa: E731
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0))(x, prot, p, k_lo, k_hi)
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period)[0]
+
+
+def settled_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int,
+                  max_period: int = MAX_PERIOD) -> tuple[ExactResult, jax.Array]:  # fmt: skip
+    """``run_batch`` and, per run, the first cycle that the shortcut replayed instead of
+    running the event loop ((runs,) int32, -1: none up to ``k_hi``). A diagnostic for
+    benchmarks and tests; not jitted."""
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period)
 
 
 _CACHE: dict = {}
 
 
-def compiled_batch(n_cycles: int):
+def compiled_batch(n_cycles: int, max_period: int = MAX_PERIOD):
     """A jitted ``run_batch`` sharded over the local devices along the run axis (as the Euler
-    engine's), cached per cycle count (static parameters retrace through the pytree)."""
-    if n_cycles not in _CACHE:
-        _CACHE[n_cycles] = simulate.sharded_jit(
-            lambda *a: run_batch(*a, n_cycles=n_cycles),  # noqa: E731
+    engine's), cached per cycle count and ``max_period`` (static parameters retrace through
+    the pytree)."""
+    key = (n_cycles, max_period)
+    if key not in _CACHE:
+        _CACHE[key] = simulate.sharded_jit(
+            lambda *a: run_batch(*a, n_cycles=n_cycles, max_period=max_period),  # noqa: E731
             independent=True,
         )
-    return _CACHE[n_cycles]
+    return _CACHE[key]
 
 
 def window_cycles(t1: np.ndarray, transient: float, window: float) -> tuple[np.ndarray, ...]:
@@ -374,13 +502,20 @@ def pair_grid(cfg) -> tuple[tuple, tuple[int, ...], int]:
 
 
 def run_chunks(
-    args: tuple, n_cycles: int, *, chunk_size: int, progress: Callable | None = None, **kw
+    args: tuple,
+    n_cycles: int,
+    *,
+    chunk_size: int,
+    progress: Callable | None = None,
+    max_period: int = MAX_PERIOD,
+    **kw,
 ) -> dict[str, np.ndarray]:
     """Run every row of ``args`` (from ``pair_grid``) in chunks of at most ``chunk_size``
     runs, sharded over the local devices (``simulate.map_chunks``; ``kw``: its ``store`` and
-    ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
-    ``ExactResult`` fields as numpy arrays with a leading run axis."""
-    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles,))
+    ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk;
+    ``max_period``: the periodic-orbit shortcut (``run_one``; 0 = off, same results). Returns
+    the ``ExactResult`` fields as numpy arrays with a leading run axis."""
+    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles, max_period))
     return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress, **kw)
 
 

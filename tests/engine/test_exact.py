@@ -225,7 +225,11 @@ def test_m2_chatter_is_reported_in_counted_cycles():
         chatters |= (k >= k_lo) & (k <= k_hi) & (np.asarray(c.chatter) > 0)
         x, prot = c.x, c.prot
     got = full["status"].values == reduce.CHATTER
-    np.testing.assert_array_equal(got, chatters.reshape(got.shape))
+    # Not at the ties themselves (``away``): from x0 = IPEP + c IAEP every cycle is the tie,
+    # an uncoupled cycle in exact arithmetic (Sigma maps x0 to itself, ``theory.iterate``),
+    # which the engine's shortcut keeps at x0 while the plain float loop drifts by an ulp
+    # and then chatters (``docs/exact.md``, "Periodic-orbit shortcut").
+    np.testing.assert_array_equal(got[away], chatters.reshape(got.shape)[away])
     assert 0 < got.sum() < got.size  # both outcomes occur
 
 

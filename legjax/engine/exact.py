@@ -272,11 +272,13 @@ def one_cycle(x, prot, p: ExactParams) -> Cycle:
 
 
 MAX_PERIOD = 4  # default longest orbit the shortcut detects (``max_period``; 0 = off)
+MIN_LANES = 64  # smallest compacted batch of the event loop (``_cascade``)
 
 
 class _Past(NamedTuple):
-    """One earlier cycle as the shortcut replays it: its start state (``xbits``: the bits of
-    ``x``, so that -0.0 and 0.0 differ), its end state and what the statistics take from it."""
+    """Stored cycles of every run, ``(runs, P)`` leaves, slot ``j`` the cycle ``j + 1``
+    cycles back: its start state (``xbits``: the bits of ``x``, so that -0.0 and 0.0
+    differ), its end state and what the statistics take from it."""
 
     xbits: jax.Array
     prot: jax.Array
@@ -293,22 +295,20 @@ def _bits(x):
     return jax.lax.bitcast_convert_type(x, jnp.int32 if x.dtype == jnp.float32 else jnp.int64)
 
 
-def _replay(x, prot, past: tuple[_Past, ...]):
-    """``(hit, cycle)``: whether the state ``(x, prot)`` at this cycle's start equals, bit for
-    bit, the start state of one of the ``past`` cycles (most recent first, so entry ``j`` is
-    the cycle ``j + 1`` cycles back), and that cycle's ``_Past`` (the most recent match).
+def _replay(x, prot, past: _Past):
+    """``period`` ((runs,) int32, 0 = none): the smallest ``p`` such that the state ``(x,
+    prot)`` at this cycle's start equals, bit for bit, the start state of the stored cycle
+    ``p`` cycles back.
 
-    The cycle is a pure function of its start state (``_cycle``: same segments, parameters
-    and arithmetic every cycle), so a match ``p`` cycles back makes the float loop periodic
-    with period ``p`` from here on: replaying entry ``p - 1`` gives exactly, bit for bit, what
-    the event loop would compute. No tolerance is involved."""
-    xb = _bits(x)
-    hit, pick = jnp.asarray(False), past[-1]
-    for e in reversed(past):  # the most recent match wins
-        m = (e.xbits == xb) & (e.prot == prot)
-        hit = hit | m
-        pick = jax.tree_util.tree_map(lambda a, b, m=m: jnp.where(m, a, b), e, pick)
-    return hit, pick
+    The cycle is a pure function of its start state (``_cycle``: the same segments,
+    parameters and arithmetic every cycle), so such a match makes the float loop periodic
+    with period ``p`` from here on: every later cycle ``k`` repeats, bit for bit, the stored
+    cycle ``k - p ceil((k - K + 1) / p)`` (K this cycle). No tolerance is involved."""
+    match = (past.xbits == _bits(x)[:, None]) & (past.prot == prot[:, None])
+    period = jnp.zeros(x.shape, jnp.int32)
+    for j in reversed(range(past.xbits.shape[1])):  # the most recent match wins
+        period = jnp.where(match[:, j], j + 1, period)
+    return period
 
 
 class _Out(NamedTuple):
@@ -321,6 +321,18 @@ class _Out(NamedTuple):
     defined: jax.Array
     cos: jax.Array
     sin: jax.Array
+
+
+class _Lanes(NamedTuple):
+    """Carry of ``_loop`` per run: the state at the next cycle's start, the window sums, the
+    stored cycles and, once the run is periodic, the cycle it was found at and the period."""
+
+    x: jax.Array
+    prot: jax.Array
+    acc: tuple  # s_cos, s_sin, cycles, undefined, on1, on2, chatter
+    past: _Past
+    settled: jax.Array  # () int32 cycle K at which the shortcut took over, -1 none
+    period: jax.Array  # () int32, 0 none
 
 
 def _events(x, prot, p: ExactParams, g: _Seg, active, snap_free: bool) -> _Out:
@@ -337,50 +349,133 @@ def _events(x, prot, p: ExactParams, g: _Seg, active, snap_free: bool) -> _Out:
                 jnp.sin(ang))  # fmt: skip
 
 
+def _step(k, ln: _Lanes, p: ExactParams, g: _Seg, k_lo, k_hi, mask, max_period: int):
+    """Cycle ``k`` of the runs in ``mask`` (the others are left as they are): a run whose
+    start state repeats a stored one is frozen (``settled``, ``period``; ``_fill`` adds the
+    rest of its window), the others go through the event loop."""
+    period = _replay(ln.x, ln.prot, ln.past) if max_period else jnp.zeros_like(ln.settled)
+    hit = mask & (period > 0)
+    run = mask & ~hit
+    idle = _Out(ln.x, ln.prot, jnp.zeros_like(ln.settled), jnp.zeros_like(ln.settled),
+                jnp.zeros_like(ln.prot), jnp.zeros_like(ln.x), jnp.zeros_like(ln.x))  # fmt: skip
+    ev = functools.partial(_events, snap_free=max_period > 0)
+    cur = jax.lax.cond(jnp.any(run), ev, lambda *a: idle, ln.x, ln.prot, p, g, run)
+    win = run & (k >= k_lo)
+    ok = win & cur.defined
+    s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+    i32 = jnp.int32
+    acc = (
+        s_cos + jnp.where(ok, cur.cos, 0), s_sin + jnp.where(ok, cur.sin, 0),
+        cycles + ok.astype(i32), undefined + (win & ~cur.defined).astype(i32),
+        on1 + win.astype(i32), on2 + jnp.where(win, cur.onsets, 0),
+        chatter + jnp.where(win, cur.chatter, 0),
+    )  # fmt: skip
+    past = ln.past
+    if max_period:
+        new = _Past(_bits(ln.x), ln.prot, *cur)
+        shifted = jax.tree_util.tree_map(
+            lambda a, v: jnp.concatenate([v[:, None], a[:, :-1]], axis=1), past, new
+        )
+        past = jax.tree_util.tree_map(lambda a, b: jnp.where(run[:, None], a, b), shifted, past)
+    return _Lanes(
+        x=jnp.where(run, cur.x_end, ln.x), prot=jnp.where(run, cur.prot_end, ln.prot), acc=acc,
+        past=past, settled=jnp.where(hit, k, ln.settled), period=jnp.where(hit, period,
+                                                                           ln.period),
+    )  # fmt: skip
+
+
+def _cascade(k, ln: _Lanes, p, g, k_lo, k_hi, n, sizes: tuple[int, ...], max_period: int):
+    """Cycles ``k .. n - 1`` of the runs of ``ln`` (``_step``), while more than ``sizes[0]``
+    of them still need the event loop (not yet periodic, window not over); then the ones that
+    do are gathered into a batch of ``sizes[0]`` lanes, which goes on the same way with
+    ``sizes[1:]`` and is scattered back at the end (lane compaction: a few slow runs do not
+    keep the event loop running over the whole batch). Returns ``(k, ln)``."""
+    need = lambda k, ln: (ln.period == 0) & (k <= k_hi)  # noqa: E731
+    floor = sizes[0] if sizes else 0
+
+    def cond(c):
+        k, ln = c
+        return (k < n) & (jnp.sum(need(k, ln)) > floor)
+
+    def body(c):
+        k, ln = c
+        return k + 1, _step(k, ln, p, g, k_lo, k_hi, need(k, ln), max_period)
+
+    k, ln = jax.lax.while_loop(cond, body, (k, ln))
+    if not sizes:
+        return k, ln
+    m = ln.x.shape[0]
+    (idx,) = jnp.nonzero(need(k, ln), size=sizes[0], fill_value=m)  # m: out of range
+    take = lambda a: a.at[idx].get(mode="fill", fill_value=0)  # noqa: E731
+    sub = jax.tree_util.tree_map(take, (ln, p, g, k_lo, k_hi))
+    # Filler lanes get k_hi = -1 (never active) and are dropped when scattered back.
+    sub = (*sub[:4], jnp.where(idx < m, sub[4], -1))
+    k, out = _cascade(k, *sub, n, sizes[1:], max_period)
+    return k, jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), ln, out)
+
+
+def _fill(ln: _Lanes, k_lo, k_hi, max_period: int) -> _Lanes:
+    """The rest of the window of every frozen run in closed form from its period: a run
+    found periodic at cycle K with period p repeats, in cycle ``k >= K``, its stored cycle
+    ``K - p + i`` with ``i = (k - K) mod p`` (slot ``p - 1 - i``); the window cycles
+    ``max(K, k_lo) <= k <= k_hi`` of each residue ``i`` are counted exactly and added as
+    count x that cycle's terms. The end state is that of the cycle repeated at ``k_hi``."""
+    K, per = ln.settled, jnp.maximum(ln.period, 1)
+    frozen = ln.period > 0
+    lo = jnp.maximum(K, k_lo) - K  # window cycles t = k - K in [lo, hi]
+    hi = k_hi - K
+    i32 = jnp.int32
+    s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+    x, prot = ln.x, ln.prot
+    last = jnp.mod(hi, per)  # residue repeated at k_hi
+    for j in range(max_period):
+        e = jax.tree_util.tree_map(lambda a, j=j: a[:, j], ln.past)
+        i = per - 1 - j  # residue of slot j
+        use = frozen & (j < per)
+        cnt = jnp.where(use, jnp.maximum((hi - i) // per - (lo - 1 - i) // per, 0), 0)
+        n_ok = jnp.where(e.defined, cnt, 0)
+        s_cos = s_cos + jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.cos, 0)
+        s_sin = s_sin + jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.sin, 0)
+        cycles, undefined = cycles + n_ok.astype(i32), undefined + (cnt - n_ok).astype(i32)
+        on1, on2, chatter = on1 + cnt, on2 + cnt * e.onsets, chatter + cnt * e.chatter
+        end = use & (i == last)
+        x, prot = jnp.where(end, e.x_end, x), jnp.where(end, e.prot_end, prot)
+    acc = (s_cos, s_sin, cycles, undefined, on1, on2, chatter)
+    return ln._replace(x=x, prot=prot, acc=acc)
+
+
+def _levels(n: int) -> list[int]:
+    """Compacted batch sizes of ``_cascade``, largest first (an eighth of the last each,
+    at least ``MIN_LANES``)."""
+    out, m = [], n // 8
+    while m >= MIN_LANES:
+        out.append(m)
+        m //= 8
+    return out
+
+
 def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int):
-    """``run_batch`` plus ``settled`` ((runs,) int32: the first cycle the shortcut replayed,
-    -1 if none). Written over the whole batch (leading run axis) rather than vmapped, so that
-    a cycle in which no run needs the event loop (all replayed or past their window) skips
-    it, cos and sin included, and the loop stops after the batch's last window cycle."""
+    """``run_batch`` plus ``settled`` ((runs,) int32: the cycle at which the shortcut took
+    over, -1 if none). Written over the whole batch (leading run axis), not vmapped: each
+    cycle runs the event loop only on the runs that still need it (not yet periodic, window
+    not over), compacted into a smaller batch when they are few, and skips it when there are
+    none; the loop ends after the batch's last window cycle, and ``_fill`` adds the periodic
+    rest of each frozen run's window in closed form."""
     dtype = x.dtype
     g = jax.vmap(lambda q: _segments(q, dtype))(p)
-    i32 = jnp.int32
+    n_runs = x.shape[0]
     zi, zf, no = jnp.zeros_like(k_hi), jnp.zeros_like(x), jnp.zeros_like(prot)
-    # L2's position is never NaN, so these entries never match.
-    empty = _Past(jnp.full_like(_bits(x), _bits(jnp.asarray(jnp.nan, dtype))), no, zf, no,
-                  zi, zi, no, zf, zf)  # fmt: skip
-
-    def body(k, carry):
-        x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter, past, settled = carry
-        if max_period:
-            hit, old = _replay(x, prot, past)
-            hit = hit & (k <= k_hi)  # after the window the state stays put, as without it
-        else:
-            hit, old = jnp.zeros_like(prot), empty
-        active = (k <= k_hi) & ~hit
-        idle = _Out(x, prot, zi, zi, no, zf, zf)  # no run active: the event loop's result
-        run = functools.partial(_events, snap_free=max_period > 0)
-        new = jax.lax.cond(jnp.any(active), run, lambda *a: idle, x, prot, p, g, active)
-        cur = _Out(*(jnp.where(hit, a, b) for a, b in zip(old[2:], new, strict=True)))
-        win = (k >= k_lo) & (k <= k_hi)
-        ok = win & cur.defined
-        return (
-            cur.x_end, cur.prot_end,
-            s_cos + jnp.where(ok, cur.cos, 0), s_sin + jnp.where(ok, cur.sin, 0),
-            cycles + ok.astype(i32), undefined + (win & ~cur.defined).astype(i32),
-            on1 + win.astype(i32), on2 + jnp.where(win, cur.onsets, 0),
-            chatter + jnp.where(win, cur.chatter, 0),
-            (_Past(_bits(x), prot, *cur), *past[:-1]) if max_period else past,
-            jnp.where((settled < 0) & hit, k, settled).astype(i32),
-        )  # fmt: skip
-
-    past = (empty,) * max_period
-    carry = (x, prot, zf, zf, zi, zi, zi, zi, zi, past, zi - 1)
-    # Cycles after the batch's last window cycle change nothing (the state stays put).
+    slots = max(max_period, 1)
+    nan_bits = jnp.full((n_runs, slots), _bits(jnp.asarray(jnp.nan, dtype)))  # never matches
+    zs = lambda a: jnp.zeros((n_runs, slots), a.dtype)  # noqa: E731
+    past = _Past(nan_bits, zs(no), zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf))
+    ln = _Lanes(x, prot, (zf, zf, zi, zi, zi, zi, zi), past, zi - 1, zi)
     n = jnp.minimum(jnp.max(k_hi, initial=-1) + 1, n_cycles)
-    x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter, _, settled = jax.lax.fori_loop(
-        0, n, body, carry
-    )
+    _, ln = _cascade(jnp.int32(0), ln, p, g, k_lo, k_hi, n, tuple(_levels(n_runs)), max_period)
+    if max_period:
+        ln = _fill(ln, k_lo, k_hi, max_period)
+    s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+    x, prot = ln.x, ln.prot
     phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
     out = ExactResult(
         phase=phase[:, None], resultant=resultant[:, None], cycles=cycles[:, None],
@@ -388,7 +483,7 @@ def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int):
         x=jnp.stack([jnp.full_like(x, p.ipep), x], axis=-1),
         prot=jnp.stack([jnp.ones_like(prot), prot], axis=-1),
     )  # fmt: skip
-    return out, settled
+    return out, ln.settled
 
 
 def run_one(

@@ -20,13 +20,14 @@ from legjax.engine import exact
 # beyond the AEP (M2 chatter, M3's Zeno cascade, which spends max_events every cycle).
 ALPHAS = {
     1: [-2.0, -1.1, -0.6, -0.2, -2 / 256, 0.0],
-    2: [0.05, 0.25, 0.6, 1.0, 2.5],
+    # not 1.9 = D - c IAEP: see test_shortcut_keeps_the_exact_branch_at_a_tie
+    2: [0.05, 0.25, 0.6, 1.0, 1.5, 2.5],
     3: [0.05, 0.3, 0.5, 1.2, 1.9, 2.5],  # 0.05, 0.3: M3's slow regions; 1.2: region III
 }
 
 
-def cfg_for(mechanism: int, alpha, vbar=(0.1, 0.3, 0.55, 0.8, 1.0)) -> config.Config:
-    """A small exact config from t = 0 (window 60), both starts, ICs equally spaced over
+def cfg_for(mechanism: int, alpha, vbar=(0.1, 0.3, 0.55, 0.8, 1.0), window=60.0):
+    """A small exact config from t = 0, both starts, ICs equally spaced over
     [IPEP, IAEP] (the end points included: the knife edges of ``docs/exact.md``)."""
     return config.from_dict(
         {
@@ -36,7 +37,7 @@ def cfg_for(mechanism: int, alpha, vbar=(0.1, 0.3, 0.55, 0.8, 1.0)) -> config.Co
                 "alpha": [float(a) for a in alpha],
                 "ic": {"num": 9, "start": ["retraction", "protraction"]},
             },
-            "integrate": {"method": "exact", "transient": 0.0, "window": 60.0},
+            "integrate": {"method": "exact", "transient": 0.0, "window": window},
         }
     )
 
@@ -53,23 +54,33 @@ def with_shortcut(args, n_cycles: int, max_period: int = exact.MAX_PERIOD):
         return {f: np.asarray(getattr(res, f)) for f in res._fields}, np.asarray(settled)
 
 
+def cycle_position(x, prot, ipep: float = -1.0, iaep: float = 1.0):
+    """L2's state as a point of an uncoupled leg's cycle, in [0, 2): protracting from the IPEP
+    (0) to the IAEP (1), then retracting back (2 = 0). (IPEP, retracting) and (IPEP,
+    protracting) are the same point, the onset instant."""
+    d = iaep - ipep
+    return np.mod(np.where(prot, (x - ipep) / d, 1 + (iaep - x) / d), 2.0)
+
+
 def assert_same(on, off):
-    """Counts and end modes exact; phases (circularly), resultants and end positions to
-    1e-12."""
-    for f in ("cycles", "undefined", "onsets", "chatter", "prot"):
+    """Counts exact; phases (circularly), resultants and end states to 1e-12, the end state
+    as a point of the cycle (at the IPEP the two modes are the same point: which one a run
+    ends in is decided by rounding there, with or without the shortcut)."""
+    for f in ("cycles", "undefined", "onsets", "chatter"):
         np.testing.assert_array_equal(on[f], off[f], err_msg=f)
     for f in ("phase", "resultant"):
         np.testing.assert_array_equal(np.isnan(on[f]), np.isnan(off[f]), err_msg=f)
     d = reduce.circ_distance(on["phase"], off["phase"])
     assert np.nanmax(np.abs(d), initial=0) <= 1e-12
     np.testing.assert_allclose(on["resultant"], off["resultant"], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(on["x"], off["x"], rtol=0, atol=1e-12)
+    u_on, u_off = (cycle_position(r["x"][:, 1], r["prot"][:, 1]) for r in (on, off))
+    assert np.abs(np.mod(u_on - u_off + 1.0, 2.0) - 1.0).max() <= 1e-12
 
 
 @pytest.mark.parametrize("mechanism", [1, 2, 3])
 def test_shortcut_leaves_the_event_loop_results_unchanged(mechanism):
     """M1-M3 over weak to beyond-the-AEP couplings, both starts, ICs at the IPEP and IAEP:
-    the shortcut (through ``run_chunks``, the sweep's path) must give the event loop's cube.
+    the shortcut must give the event loop's cube.
     Catches a replay of the wrong stored cycle, a state that moves after the window, and a
     snapped "uncoupled" cycle that was not one (alpha = 0 from the IPEP, where rounding puts
     a second onset just before T1: snapping it made every window cycle undefined). The
@@ -77,9 +88,8 @@ def test_shortcut_leaves_the_event_loop_results_unchanged(mechanism):
     cfg = cfg_for(mechanism, ALPHAS[mechanism])
     args, _, n_cycles = exact.pair_grid(cfg)
     off = exact.run_chunks(args, n_cycles, chunk_size=4096, max_period=0)
-    on = exact.run_chunks(args, n_cycles, chunk_size=4096)
+    on, settled = with_shortcut(args, n_cycles)
     assert_same(on, off)
-    _, settled = with_shortcut(args, n_cycles)
     k_lo, k_hi = args[3], args[4]
     inside = (settled >= k_lo) & (settled <= k_hi)
     assert inside.mean() > (0.15 if mechanism == 3 else 0.6)
@@ -104,24 +114,69 @@ def test_replay_counted_from_the_right_cycle():
     assert (settled == k_lo).any() and (settled == k_lo + 1).any() and (settled < k_lo).any()
 
 
-def test_replay_picks_the_matching_entry():
-    """``exact._replay`` on a hand-made store of four past cycles (most recent first): a
-    start state equal to entry j's (j = 0..3, period j + 1) returns entry j's cycle; one
-    that differs from every entry by one ulp, or only in the mode, returns no hit. Catches an
-    off-by-one in the stored period and a float compare that is not bit for bit (-0.0 vs
-    0.0)."""
+def test_replay_finds_the_period_bit_for_bit():
+    """``exact._replay`` on a hand-made store of four past cycles per run (slot j: j + 1
+    cycles back): a start state equal to slot j's has period j + 1 (the most recent slot
+    when several match); one that differs from every slot by one ulp, or only in the mode,
+    or is -0.0 against a stored 0.0, has none. Catches an off-by-one in the period (which
+    ``_fill`` would turn into the wrong stored cycle) and a float compare that is not bit
+    for bit."""
     with jax.enable_x64(True):
-        xs = np.array([0.25, -0.0, 0.75, -0.5])
-        prots = np.array([False, True, False, True])
+        jnp = jax.numpy
+        xs = jnp.asarray([0.25, 0.0, 0.75, 0.25])
+        prots = jnp.asarray([False, True, False, False])
+        past = exact._Past(exact._bits(xs)[None], prots[None], *([None] * 7))
+        x = jnp.asarray([0.25, 0.0, 0.75, np.nextafter(0.25, 1), 0.25, -0.0])
+        prot = jnp.asarray([False, True, False, False, True, True])
+        got = exact._replay(
+            x,
+            prot,
+            past._replace(xbits=jnp.tile(past.xbits, (6, 1)), prot=jnp.tile(past.prot, (6, 1))),
+        )
+        np.testing.assert_array_equal(np.asarray(got), [1, 2, 3, 0, 0, 0])
 
-        def entry(j):
-            return exact._Past(exact._bits(jax.numpy.asarray(xs[j])), prots[j], 10.0 + j,
-                               False, j, 0, True, float(j), 0.0)  # fmt: skip
 
-        past = tuple(entry(j) for j in range(4))
-        for j in range(4):
-            hit, old = exact._replay(jax.numpy.asarray(xs[j]), prots[j], past)
-            assert bool(hit) and int(old.onsets) == j and float(old.x_end) == 10.0 + j
-        for x, prot in [(np.nextafter(0.25, 1), False), (0.25, True), (0.0, True)]:
-            hit, _ = exact._replay(jax.numpy.asarray(x), prot, past)
-            assert not bool(hit)
+def test_compacted_event_loop_equals_the_full_width_one():
+    """A batch of 1,024 runs per device goes through ``exact._cascade``'s compacted batches
+    (128 lanes) once few runs still need the event loop; chunks of 256 runs (128 per device)
+    are never compacted. Both (through ``run_chunks``, the sweep's path, with the shortcut)
+    must give the same results, bit for bit (the same arithmetic per run): catches a gather
+    or scatter of the wrong lanes, filler lanes that run or are written back, and a cycle
+    counter that does not carry across levels."""
+    cfg = config.from_dict(
+        {
+            "network": {"mechanism": 1},
+            "sweep": {
+                "vbar": {"start": 0.1, "stop": 1.0, "num": 8},
+                "alpha": [-1.5, -0.4, -0.1, -0.02],
+                "ic": {"num": 32, "start": ["retraction", "protraction"]},
+            },  # fmt: skip
+            "integrate": {"method": "exact", "transient": 0.0, "window": 60.0},
+        }
+    )
+    args, _, n_cycles = exact.pair_grid(cfg)
+    assert len(args[0]) == 2048 and exact._levels(1024) == [128]
+    big = exact.run_chunks(args, n_cycles, chunk_size=2048)
+    small = exact.run_chunks(args, n_cycles, chunk_size=256)
+    for f in big:
+        np.testing.assert_array_equal(big[f], small[f], err_msg=f)
+
+
+def test_shortcut_keeps_the_exact_branch_at_a_tie():
+    """M2, alpha2 = 1.9 = D - c IAEP, vbar = 0.1, L2 starting as L1 (IPEP, protracting): L2
+    moves as L1 and every event is a tie that the spec decides (``docs/exact-spec.md``: an
+    event at a segment end belongs to the next segment, one at T1 to the next cycle). Exactly,
+    L2 reaches the IAEP at Tp, retracts to the window's PEP 0.9 just as the window closes (no
+    onset), and switches at the IPEP at T1: every window cycle has its one onset at s = 0,
+    phase 0, resultant 1 (closed form). The float loop ends cycle 0 four ulps off and takes
+    another branch in cycle 1 (phase 0.136); the shortcut, which ends that uncoupled cycle in
+    its exact start state, must give the exact answer."""
+    cfg = cfg_for(2, [1.9], vbar=[0.1], window=200.0)
+    args, shape, n_cycles = exact.pair_grid(cfg)
+    on, _ = with_shortcut(args, n_cycles)
+    i = int(np.ravel_multi_index((1, 0, 0, 0), shape))  # protraction start, x0 = IPEP
+    assert args[0][i] == cfg.ipep and args[1][i]
+    want = args[4][i] - args[3][i] + 1
+    assert on["cycles"][i, 0] == want and on["undefined"][i, 0] == 0 and want > 3
+    assert abs(reduce.circ_distance(on["phase"][i, 0], 0.0)) <= 1e-12
+    assert abs(on["resultant"][i, 0] - 1.0) <= 1e-12

@@ -44,6 +44,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
 from common import render  # noqa: E402
 
+BASE_REV = "9299454"  # the engine before the shortcut (main when it was started)
+
 ROOT = Path(__file__).resolve().parents[1]
 DENSE = (256, 256, 64)
 QUICK = (64, 64, 16)
@@ -93,14 +95,36 @@ def c_reference(n_runs: int, threads: int) -> tuple[float, str]:
     return (float(m.group(1)) if m else float("nan")), out.strip()
 
 
-def timed_sweep(args, n_cycles: int, chunk: int, max_period: int) -> tuple[float, dict]:
-    """One call over the whole grid after a compiling call on its first chunk."""
+def base_engine(rev: str):
+    """``legjax/engine/exact.py`` as of git ``rev``, imported as a module of its own (None if
+    git or the revision is missing), so that the engine before the shortcut is timed in this
+    same process."""
+    import importlib.util
+
+    try:
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:legjax/engine/exact.py"],
+                             capture_output=True, text=True, check=True).stdout  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    tmp = Path(tempfile.mkdtemp()) / "exact_base.py"
+    tmp.write_text(src.replace('"legjax.engine.exact"', '"exact_base"'))
+    spec = importlib.util.spec_from_file_location("exact_base", tmp)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["exact_base"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def timed_sweep(args, n_cycles: int, chunk: int, max_period, engine=exact) -> tuple[float, dict]:
+    """One call over the whole grid after a compiling call on its first chunk
+    (``max_period`` None: the engine's own default, for the base engine)."""
     import jax
 
+    kw = {} if max_period is None else {"max_period": max_period}
     first = jax.tree_util.tree_map(lambda a: a[:chunk], args)
-    exact.run_chunks(first, n_cycles, chunk_size=chunk, max_period=max_period)
+    engine.run_chunks(first, n_cycles, chunk_size=chunk, **kw)
     t0 = time.perf_counter()
-    out = exact.run_chunks(args, n_cycles, chunk_size=chunk, max_period=max_period)
+    out = engine.run_chunks(args, n_cycles, chunk_size=chunk, **kw)
     return time.perf_counter() - t0, out
 
 
@@ -138,7 +162,7 @@ def share_rows(s: np.ndarray, args, shape, chunk: int) -> tuple[list[list[str]],
         ["alphas with every run replayed", f"{100 * np.mean(alpha_hit == 1):.1f}%"],
         ["weakest alpha: runs replayed", f"{100 * alpha_hit[0]:.1f}%"],
         [
-            f"event-loop cycles run by chunks of {chunk} / needed by the runs",
+            f"lane waiting without compaction: event-loop cycles of chunks of {chunk} / needed",
             f"{used / need.sum():.2f}",
         ],  # fmt: skip
         ["median / max first replayed cycle", f"{np.median(s[hit]):.0f} / {s[hit].max()}"],
@@ -171,37 +195,46 @@ def main(argv: Sequence[str] | None = None) -> None:
     run_args, shape, n_cycles = exact.pair_grid(cfg)
     n = len(run_args[0])
     auto = cfg.chunk_size
-    cases = [("exact, shortcut (max_period 4)", auto, 4),
-             ("exact, shortcut (max_period 1)", auto, 1),
-             ("exact, no shortcut", auto, 0), ("exact, no shortcut", 4096, 0)]  # fmt: skip
+    base = base_engine(BASE_REV)
+    cases = [("exact, shortcut (max_period 4)", auto, 4, exact),
+             ("exact, shortcut (max_period 1, default)", auto, 1, exact),
+             ("exact, no shortcut (compaction only)", auto, 0, exact)]  # fmt: skip
+    if base is not None:
+        cases += [(f"exact before ({BASE_REV})", 4096, None, base),
+                  (f"exact before ({BASE_REV})", auto, None, base)]  # fmt: skip
     walls, outs = [], []
-    for name, chunk, mp in cases:
+    for name, chunk, mp, engine in cases:
         print(f"  {name}, chunk {chunk} ...", file=sys.stderr, flush=True)
-        w, out = timed_sweep(run_args, n_cycles, chunk, mp)
+        w, out = timed_sweep(run_args, n_cycles, chunk, mp, engine)
         walls.append(w)
         outs.append(out)
     print(f"  C reference, {threads} threads ...", file=sys.stderr, flush=True)
     c_wall, c_line = c_reference(n, threads)
-    best_off = min(w for w, (_, _, mp) in zip(walls, cases, strict=True) if mp == 0)
+    ref = walls[3] if base is not None else walls[2]  # the engine before, chunk 4096
     rows = [
-        [name, f"{chunk:,}", f"{w:.2f}", f"{n / w:.3g}", f"{best_off / w:.2f}x",
+        [name, f"{chunk:,}", f"{w:.2f}", f"{n / w:.3g}", f"{ref / w:.2f}x",
          f"{c_wall / w:.2f}x"]
-        for (name, chunk, _), w in zip(cases, walls, strict=True)
+        for (name, chunk, _, _), w in zip(cases, walls, strict=True)
     ]  # fmt: skip
     rows.append([f"C Euler dt 0.01, {threads} threads (ref.c c)", "-", f"{c_wall:.2f}",
-                 f"{n / c_wall:.3g}", f"{best_off / c_wall:.2f}x", "1.00x"])  # fmt: skip
+                 f"{n / c_wall:.3g}", f"{ref / c_wall:.2f}x", "1.00x"])  # fmt: skip
     note = (
         f"Grid {grid[0]} x {grid[1]} x {grid[2]} = {n:,} runs, {n_cycles} cycles static. "
-        f"Shortcut vs event loop: {compare(outs[0], outs[3])}; max_period 1: "
-        f"{compare(outs[1], outs[3])}. Target: >= {TARGET_RATIO:g}x the C reference. "
+        f"Shortcut vs no shortcut: {compare(outs[0], outs[2])}; max_period 1: "
+        f"{compare(outs[1], outs[2])}"
+        + (f"; no shortcut vs before: {compare(outs[2], outs[3])}" if base is not None else "")
+        + f". Target: >= {TARGET_RATIO:g}x the C reference. "
         f"C: `{c_line}`"
     )
-    header = ["engine", "chunk", "wall [s]", "runs/s", "vs no shortcut", "vs C Euler"]
+    header = ["engine", "chunk", "wall [s]", "runs/s", "vs before (chunk 4096)", "vs C Euler"]
     print(render("1. Dense M1 sweep", header, rows, note))
     print("  share (settled_batch) ...", file=sys.stderr, flush=True)
-    s = settled(run_args, n_cycles, auto, 4)
-    share, note = share_rows(s, run_args, shape, auto)
-    print(render("2. Runs the shortcut helps (max_period 4)", ["quantity", "value"], share, note))
+    share = {}
+    for mp in (4, 1):
+        share[mp], note = share_rows(settled(run_args, n_cycles, auto, mp), run_args, shape, auto)
+    rows = [[a[0], a[1], b[1]] for a, b in zip(share[4], share[1], strict=True)]
+    header = ["quantity", "max_period 4", "max_period 1"]
+    print(render("2. Runs the shortcut helps", header, rows, note))
     print(f"Total benchmark time: {time.perf_counter() - t_start:.1f} s")
 
 

@@ -271,7 +271,9 @@ def one_cycle(x, prot, p: ExactParams) -> Cycle:
     return _cycle(x, jnp.asarray(prot), p, _segments(p, x.dtype), True)[0]
 
 
-MAX_PERIOD = 4  # default longest orbit the shortcut detects (``max_period``; 0 = off)
+# Default longest orbit the shortcut detects (``max_period``; 0 = off). 1: on the dense M1 grid
+# periods 2-4 settle no further run and cost about twice as much (docs/performance.md).
+MAX_PERIOD = 1
 MIN_LANES = 64  # smallest compacted batch of the event loop (``_cascade``)
 
 

@@ -47,7 +47,7 @@ def _settled_fn(n_cycles: int, max_period: int):
     return jax.jit(lambda *a: exact.settled_batch(*a, n_cycles=n_cycles, max_period=max_period))
 
 
-def with_shortcut(args, n_cycles: int, max_period: int = exact.MAX_PERIOD):
+def with_shortcut(args, n_cycles: int, max_period: int = 4):
     """``(results, settled)`` of ``exact.settled_batch`` as numpy (float64)."""
     with jax.enable_x64(True):
         res, settled = _settled_fn(n_cycles, max_period)(*args)
@@ -156,8 +156,8 @@ def test_compacted_event_loop_equals_the_full_width_one():
     )
     args, _, n_cycles = exact.pair_grid(cfg)
     assert len(args[0]) == 2048 and exact._levels(1024) == [128]
-    big = exact.run_chunks(args, n_cycles, chunk_size=2048)
-    small = exact.run_chunks(args, n_cycles, chunk_size=256)
+    big = exact.run_chunks(args, n_cycles, chunk_size=2048, max_period=4)
+    small = exact.run_chunks(args, n_cycles, chunk_size=256, max_period=4)
     for f in big:
         np.testing.assert_array_equal(big[f], small[f], err_msg=f)
 
@@ -180,3 +180,55 @@ def test_shortcut_keeps_the_exact_branch_at_a_tie():
     assert on["cycles"][i, 0] == want and on["undefined"][i, 0] == 0 and want > 3
     assert abs(reduce.circ_distance(on["phase"][i, 0], 0.0)) <= 1e-12
     assert abs(on["resultant"][i, 0] - 1.0) <= 1e-12
+
+
+def test_fill_counts_each_residue_of_the_period():
+    """``exact._fill`` against a plain Python loop over the window cycles (an independent
+    count): runs frozen at cycle K with period p = 1..4, windows starting before and after K,
+    stored cycles with distinct onsets, chatter, cos/sin and one undefined. Cycle k >= K
+    repeats the stored cycle K - p + ((k - K) mod p), i.e. slot p - 1 - ((k - K) mod p); the
+    end state is that of the cycle repeated at k_hi. Catches a fill off by one cycle (a
+    residue shifted, a window cycle counted twice or missed) and the wrong end state."""
+    rng = np.random.default_rng(16)
+    cases = [
+        (K, per, lo, hi)
+        for K in (1, 3, 6)
+        for per in (1, 2, 3, 4)
+        for lo, hi in ((1, 9), (4, 12), (7, 7), (2, 5))  # fmt: skip
+        if K <= hi
+    ]
+    n, slots = len(cases), 4
+    K, per, k_lo, k_hi = (np.array(c, np.int32) for c in zip(*cases, strict=True))
+    defined = rng.random((n, slots)) < 0.8
+    past = exact._Past(
+        xbits=np.zeros((n, slots), np.int64), prot=np.zeros((n, slots), bool),
+        x_end=rng.uniform(-1, 1, (n, slots)), prot_end=rng.random((n, slots)) < 0.5,
+        onsets=rng.integers(0, 3, (n, slots)).astype(np.int32),
+        chatter=rng.integers(0, 2, (n, slots)).astype(np.int32), defined=defined,
+        cos=rng.uniform(-1, 1, (n, slots)), sin=rng.uniform(-1, 1, (n, slots)),
+    )  # fmt: skip
+    acc0 = (rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), *(np.full(n, 2, np.int32),) * 5)
+    ln = exact._Lanes(np.zeros(n), np.zeros(n, bool), acc0, past, K, per)
+    with jax.enable_x64(True):
+        out = exact._fill(jax.tree_util.tree_map(jax.numpy.asarray, ln), k_lo, k_hi, slots)
+    got = [np.asarray(a) for a in out.acc]
+    for r in range(n):
+        want = [float(acc0[0][r]), float(acc0[1][r]), 2, 2, 2, 2, 2]
+        x_end = None
+        for k in range(K[r], k_hi[r] + 1):
+            j = per[r] - 1 - (k - K[r]) % per[r]
+            x_end = (past.x_end[r, j], past.prot_end[r, j])
+            if k < k_lo[r]:
+                continue
+            if past.defined[r, j]:
+                want[0] += past.cos[r, j]
+                want[1] += past.sin[r, j]
+                want[2] += 1
+            else:
+                want[3] += 1
+            want[4] += 1
+            want[5] += past.onsets[r, j]
+            want[6] += past.chatter[r, j]
+        np.testing.assert_allclose([g[r] for g in got[:2]], want[:2], rtol=0, atol=1e-12)
+        assert [int(g[r]) for g in got[2:]] == want[2:], cases[r]
+        assert (float(out.x[r]), bool(out.prot[r])) == x_end, cases[r]

@@ -275,6 +275,7 @@ def one_cycle(x, prot, p: ExactParams) -> Cycle:
 # periods 2-4 settle no further run and cost about twice as much (docs/performance.md).
 MAX_PERIOD = 1
 MIN_LANES = 64  # smallest compacted batch of the event loop (``_cascade``)
+COMPACT_MIN_RUNS = 2**18  # grids this large compact their lanes (``run_chunks``)
 
 
 class _Past(NamedTuple):
@@ -456,7 +457,7 @@ def _levels(n: int) -> list[int]:
     return out
 
 
-def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int):
+def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, compact=False):
     """``run_batch`` plus ``settled`` ((runs,) int32: the cycle at which the shortcut took
     over, -1 if none). Written over the whole batch (leading run axis), not vmapped: each
     cycle runs the event loop only on the runs that still need it (not yet periodic, window
@@ -473,7 +474,10 @@ def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int):
     past = _Past(nan_bits, zs(no), zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf))
     ln = _Lanes(x, prot, (zf, zf, zi, zi, zi, zi, zi), past, zi - 1, zi)
     n = jnp.minimum(jnp.max(k_hi, initial=-1) + 1, n_cycles)
-    _, ln = _cascade(jnp.int32(0), ln, p, g, k_lo, k_hi, n, tuple(_levels(n_runs)), max_period)
+    # Each compacted size is another copy of the event loop to compile (seconds each), so
+    # only grids large enough to repay it compact (``run_chunks``).
+    sizes = tuple(_levels(n_runs)) if compact else ()
+    _, ln = _cascade(jnp.int32(0), ln, p, g, k_lo, k_hi, n, sizes, max_period)
     if max_period:
         ln = _fill(ln, k_lo, k_hi, max_period)
     s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
@@ -509,34 +513,41 @@ def run_one(
 
 
 def run_batch(
-    x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int, max_period: int = MAX_PERIOD
+    x,
+    prot,
+    p: ExactParams,
+    k_lo,
+    k_hi,
+    *,
+    n_cycles: int,
+    max_period: int = MAX_PERIOD,
+    compact: bool = False,
 ) -> ExactResult:
-    """``run_one`` over a leading run axis of every array leaf. Not jitted: see
-    ``compiled_batch``."""
-    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period)[0]
+    """``run_one`` over a leading run axis of every array leaf; ``compact``: lane compaction
+    (``_cascade``). Not jitted: see ``compiled_batch``."""
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact)[0]
 
 
 def settled_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int,
-                  max_period: int = MAX_PERIOD) -> tuple[ExactResult, jax.Array]:  # fmt: skip
+                  max_period: int = MAX_PERIOD, compact: bool = False
+                  ) -> tuple[ExactResult, jax.Array]:  # fmt: skip
     """``run_batch`` and, per run, the first cycle that the shortcut replayed instead of
     running the event loop ((runs,) int32, -1: none up to ``k_hi``). A diagnostic for
     benchmarks and tests; not jitted."""
-    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period)
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact)
 
 
 _CACHE: dict = {}
 
 
-def compiled_batch(n_cycles: int, max_period: int = MAX_PERIOD):
+def compiled_batch(n_cycles: int, max_period: int = MAX_PERIOD, compact: bool = False):
     """A jitted ``run_batch`` sharded over the local devices along the run axis (as the Euler
-    engine's), cached per cycle count and ``max_period`` (static parameters retrace through
-    the pytree)."""
-    key = (n_cycles, max_period)
+    engine's), cached per setting (static parameters retrace through the pytree)."""
+    key = (n_cycles, max_period, compact)
     if key not in _CACHE:
-        _CACHE[key] = simulate.sharded_jit(
-            lambda *a: run_batch(*a, n_cycles=n_cycles, max_period=max_period),  # noqa: E731
-            independent=True,
-        )
+        fn = lambda *a: run_batch(*a, n_cycles=n_cycles, max_period=max_period,  # noqa: E731
+                                  compact=compact)  # fmt: skip
+        _CACHE[key] = simulate.sharded_jit(fn, independent=True)
     return _CACHE[key]
 
 
@@ -610,9 +621,12 @@ def run_chunks(
     """Run every row of ``args`` (from ``pair_grid``) in chunks of at most ``chunk_size``
     runs, sharded over the local devices (``simulate.map_chunks``; ``kw``: its ``store`` and
     ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk;
-    ``max_period``: the periodic-orbit shortcut (``run_one``; 0 = off, same results). Returns
-    the ``ExactResult`` fields as numpy arrays with a leading run axis."""
-    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles, max_period))
+    ``max_period``: the periodic-orbit shortcut (``run_one``; 0 = off, same results); grids
+    of at least ``COMPACT_MIN_RUNS`` runs compact their lanes (``_cascade``). Returns the
+    ``ExactResult`` fields as numpy arrays with a leading run axis."""
+    n_rows = args.n if isinstance(args, simulate.Rows) else len(args[0])
+    compact = n_rows >= COMPACT_MIN_RUNS
+    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles, max_period, compact))
     return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress, **kw)
 
 

@@ -137,12 +137,11 @@ def test_replay_finds_the_period_bit_for_bit():
 
 
 def test_compacted_event_loop_equals_the_full_width_one():
-    """A batch of 1,024 runs per device goes through ``exact._cascade``'s compacted batches
-    (128 lanes) once few runs still need the event loop; chunks of 256 runs (128 per device)
-    are never compacted. Both (through ``run_chunks``, the sweep's path, with the shortcut)
-    must give the same results, bit for bit (the same arithmetic per run): catches a gather
-    or scatter of the wrong lanes, filler lanes that run or are written back, and a cycle
-    counter that does not carry across levels."""
+    """A batch of 2,048 runs with lane compaction goes through ``exact._cascade``'s
+    compacted batch (256 lanes) once few runs still need the event loop; without it, never.
+    Both must give the same results, bit for bit (the same arithmetic per run), with the
+    shortcut: catches a gather or scatter of the wrong lanes, filler lanes that run or are
+    written back, and a cycle counter that does not carry across levels."""
     cfg = config.from_dict(
         {
             "network": {"mechanism": 1},
@@ -155,11 +154,17 @@ def test_compacted_event_loop_equals_the_full_width_one():
         }
     )
     args, _, n_cycles = exact.pair_grid(cfg)
-    assert len(args[0]) == 2048 and exact._levels(1024) == [128]
-    big = exact.run_chunks(args, n_cycles, chunk_size=2048, max_period=4)
-    small = exact.run_chunks(args, n_cycles, chunk_size=256, max_period=4)
-    for f in big:
-        np.testing.assert_array_equal(big[f], small[f], err_msg=f)
+    assert len(args[0]) == 2048 and exact._levels(2048) == [256]
+    with jax.enable_x64(True):
+        out = {}
+        for compact in (True, False):
+            fn = jax.jit(lambda *a, c=compact: exact.settled_batch(
+                *a, n_cycles=n_cycles, max_period=4, compact=c))  # fmt: skip
+            res, settled = fn(*args)
+            out[compact] = {f: np.asarray(getattr(res, f)) for f in res._fields}
+    for f in out[True]:
+        np.testing.assert_array_equal(out[True][f], out[False][f], err_msg=f)
+    assert (np.asarray(settled) > 2).any()  # runs left for the compacted batch
 
 
 def test_shortcut_keeps_the_exact_branch_at_a_tie():

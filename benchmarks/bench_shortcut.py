@@ -198,7 +198,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     base = base_engine(BASE_REV)
     cases = [("exact, shortcut (max_period 4)", auto, 4, exact),
              ("exact, shortcut (max_period 1, default)", auto, 1, exact),
-             ("exact, no shortcut (compaction only)", auto, 0, exact)]  # fmt: skip
+             ("exact, no shortcut", auto, 0, exact)]  # fmt: skip
     if base is not None:
         cases += [(f"exact before ({BASE_REV})", 4096, None, base),
                   (f"exact before ({BASE_REV})", auto, None, base)]  # fmt: skip
@@ -219,7 +219,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     rows.append([f"C Euler dt 0.01, {threads} threads (ref.c c)", "-", f"{c_wall:.2f}",
                  f"{n / c_wall:.3g}", f"{ref / c_wall:.2f}x", "1.00x"])  # fmt: skip
     note = (
-        f"Grid {grid[0]} x {grid[1]} x {grid[2]} = {n:,} runs, {n_cycles} cycles static. "
+        f"Grid {grid[0]} x {grid[1]} x {grid[2]} = {n:,} runs, {n_cycles} cycles static, lane "
+        f"compaction {'on' if n >= exact.COMPACT_MIN_RUNS else 'off'} (>= 2^18 runs). "
         f"Shortcut vs no shortcut: {compare(outs[0], outs[2])}; max_period 1: "
         f"{compare(outs[1], outs[2])}"
         + (f"; no shortcut vs before: {compare(outs[2], outs[3])}" if base is not None else "")

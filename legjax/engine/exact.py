@@ -24,6 +24,7 @@ combined mechanism several).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -172,15 +173,24 @@ class _Ev(NamedTuple):
     onsets: jax.Array
     first: jax.Array
     chatter: jax.Array
+    free: jax.Array  # () bool, L2 has moved as an uncoupled leg so far (``_cycle``)
 
 
-def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
+def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
     """``one_cycle`` with the segments ``g`` precomputed (they are the same every cycle); an
     inactive cycle (``active`` False) processes nothing and returns the state unchanged, at
     the cost of one loop test, so a run with fewer cycles than the batch's static count
-    costs little more than its own."""
+    costs little more than its own.
+
+    Also returns ``free`` (() bool): every switch of the cycle is one an uncoupled leg makes,
+    an AEP or an onset where the PEP is the IPEP itself (a segment with ``pep == ipep``
+    exactly, met from at or above it), and L2 never retracts below the IPEP. L2 then moves
+    as an uncoupled leg for the whole cycle, whose period is exactly ``T1``: in exact
+    arithmetic the cycle ends in the state it started from (an identity piece of Sigma),
+    whatever rounding the float arithmetic of the cycle leaves."""
     dtype = x.dtype
     ur, vp, iaep = p.ur, jnp.asarray(p.vp, dtype), jnp.asarray(p.iaep, dtype)
+    ipep = jnp.asarray(p.ipep, dtype)
     inf = jnp.asarray(jnp.inf, dtype)
     i32 = jnp.int32
 
@@ -192,7 +202,8 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
         lo = pick(g.bounds)
         hi = jnp.where(s0, g.bounds[1], jnp.where(s1, g.bounds[2], g.bounds[3]))
         sl = pick(g.slope)
-        pep = pick(g.pep0) + sl * (e.s - lo)
+        pep0 = pick(g.pep0)
+        pep = pep0 + sl * (e.s - lo)
         tau_seg = hi - e.s
         tau_aep = jnp.maximum((iaep - e.x) / vp, 0)
         closing = ur + sl  # the gap x - pep shrinks at u_r + slope
@@ -210,6 +221,9 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
         # A meeting inside a segment happens at x = pep <= IAEP; only a PEP that jumps above
         # the AEP at a segment start (or one that L2 meets at its AEP) makes chatter.
         chat = onset & (pep + sl * tau > iaep)
+        # The switches of an uncoupled leg: AEPs, and onsets at a PEP that is the IPEP.
+        at_ipep = (sl == 0) & (pep0 == ipep) & (e.x >= pep)
+        free_sw = ~onset | (at_ipep & ~chat)
 
         x_move = jnp.where(e.pinned, e.x, e.x + jnp.where(e.prot, vp, -ur) * tau_seg)
         x_sw = jnp.where(e.prot | chat, iaep, e.x - ur * tau)
@@ -225,6 +239,8 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
             onsets=e.onsets + onset.astype(i32),
             first=jnp.where(onset & (e.onsets == 0), e.s + tau, e.first),
             chatter=e.chatter + (chat | give_up).astype(i32),
+            free=e.free
+            & jnp.where(switch, free_sw, ~give_up & (e.pinned | e.prot | (x_move >= ipep))),
         )
 
     # Every iteration either processes a switch (at most max_events) or ends a segment (3),
@@ -232,14 +248,15 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> Cycle:
     e = _Ev(
         s=jnp.zeros((), dtype), seg=jnp.where(active, 0, 3).astype(i32), x=x, prot=prot,
         pinned=jnp.asarray(False), events=i32(0), onsets=i32(0),
-        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0),
+        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0), free=jnp.asarray(True),
     )  # fmt: skip
     e = jax.lax.while_loop(lambda e: e.seg < 3, body, e)
-    return Cycle(
+    cyc = Cycle(
         x=e.x, prot=e.prot, onsets=e.onsets, first=e.first,
         # A chatter onset stands for infinitely many onsets at one instant: undefined.
         defined=(e.onsets == 1) & (e.chatter == 0), chatter=e.chatter, events=e.events,
     )  # fmt: skip
+    return cyc, e.free
 
 
 def one_cycle(x, prot, p: ExactParams) -> Cycle:
@@ -251,68 +268,287 @@ def one_cycle(x, prot, p: ExactParams) -> Cycle:
     and of the relative phase map (paper Sect. 3).
     """
     x = jnp.asarray(x, jnp.result_type(p.ur))
-    return _cycle(x, jnp.asarray(prot), p, _segments(p, x.dtype), True)
+    return _cycle(x, jnp.asarray(prot), p, _segments(p, x.dtype), True)[0]
 
 
-def run_one(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int) -> ExactResult:
+# Default longest orbit the shortcut detects (``max_period``; 0 = off). 1: on the dense M1 grid
+# periods 2-4 settle no further run and cost about twice as much (docs/performance.md).
+MAX_PERIOD = 1
+MIN_LANES = 64  # smallest compacted batch of the event loop (``_cascade``)
+COMPACT_MIN_RUNS = 2**18  # grids this large compact their lanes (``run_chunks``)
+
+
+class _Past(NamedTuple):
+    """Stored cycles of every run, ``(runs, P)`` leaves, slot ``j`` the cycle ``j + 1``
+    cycles back: its start state (``xbits``: the bits of ``x``, so that -0.0 and 0.0
+    differ), its end state and what the statistics take from it."""
+
+    xbits: jax.Array
+    prot: jax.Array
+    x_end: jax.Array
+    prot_end: jax.Array
+    onsets: jax.Array
+    chatter: jax.Array
+    defined: jax.Array
+    cos: jax.Array
+    sin: jax.Array
+
+
+def _bits(x):
+    return jax.lax.bitcast_convert_type(x, jnp.int32 if x.dtype == jnp.float32 else jnp.int64)
+
+
+def _replay(x, prot, past: _Past):
+    """``period`` ((runs,) int32, 0 = none): the smallest ``p`` such that the state ``(x,
+    prot)`` at this cycle's start equals, bit for bit, the start state of the stored cycle
+    ``p`` cycles back.
+
+    The cycle is a pure function of its start state (``_cycle``: the same segments,
+    parameters and arithmetic every cycle), so such a match makes the float loop periodic
+    with period ``p`` from here on: every later cycle ``k`` repeats, bit for bit, the stored
+    cycle ``k - p ceil((k - K + 1) / p)`` (K this cycle). No tolerance is involved."""
+    match = (past.xbits == _bits(x)[:, None]) & (past.prot == prot[:, None])
+    period = jnp.zeros(x.shape, jnp.int32)
+    for j in reversed(range(past.xbits.shape[1])):  # the most recent match wins
+        period = jnp.where(match[:, j], j + 1, period)
+    return period
+
+
+class _Out(NamedTuple):
+    """What the statistics take from one cycle of every run of a batch (``_loop``)."""
+
+    x_end: jax.Array
+    prot_end: jax.Array
+    onsets: jax.Array
+    chatter: jax.Array
+    defined: jax.Array
+    cos: jax.Array
+    sin: jax.Array
+
+
+class _Lanes(NamedTuple):
+    """Carry of ``_loop`` per run: the state at the next cycle's start, the window sums, the
+    stored cycles and, once the run is periodic, the cycle it was found at and the period."""
+
+    x: jax.Array
+    prot: jax.Array
+    acc: tuple  # s_cos, s_sin, cycles, undefined, on1, on2, chatter
+    past: _Past
+    settled: jax.Array  # () int32 cycle K at which the shortcut took over, -1 none
+    period: jax.Array  # () int32, 0 none
+
+
+def _events(x, prot, p: ExactParams, g: _Seg, active, snap_free: bool) -> _Out:
+    """One cycle of every run through the event loop (``_cycle`` vmapped), reduced to
+    ``_Out``. ``snap_free``: an uncoupled cycle (``_cycle``'s ``free``) ends exactly where it
+    started, so its end state is taken as the start state, not the float one, which can drift
+    by an ulp a cycle on Sigma's identity pieces (the next cycle then repeats this one bit for
+    bit). A float end state in the other mode means that rounding put an onset on the wrong
+    side of a cycle boundary (L2 at the IPEP at s = 0 or T1): that cycle is not snapped."""
+    cyc, free = jax.vmap(_cycle)(x, prot, p, g, active)
+    ang = (2 * math.pi) * (cyc.first / g.t1)
+    x_end = jnp.where(free & (cyc.prot == prot), x, cyc.x) if snap_free else cyc.x
+    return _Out(x_end, cyc.prot, cyc.onsets, cyc.chatter, cyc.defined, jnp.cos(ang),
+                jnp.sin(ang))  # fmt: skip
+
+
+def _step(k, ln: _Lanes, p: ExactParams, g: _Seg, k_lo, k_hi, mask, max_period: int):
+    """Cycle ``k`` of the runs in ``mask`` (the others are left as they are): a run whose
+    start state repeats a stored one is frozen (``settled``, ``period``; ``_fill`` adds the
+    rest of its window), the others go through the event loop."""
+    period = _replay(ln.x, ln.prot, ln.past) if max_period else jnp.zeros_like(ln.settled)
+    hit = mask & (period > 0)
+    run = mask & ~hit
+    idle = _Out(ln.x, ln.prot, jnp.zeros_like(ln.settled), jnp.zeros_like(ln.settled),
+                jnp.zeros_like(ln.prot), jnp.zeros_like(ln.x), jnp.zeros_like(ln.x))  # fmt: skip
+    ev = functools.partial(_events, snap_free=max_period > 0)
+    cur = jax.lax.cond(jnp.any(run), ev, lambda *a: idle, ln.x, ln.prot, p, g, run)
+    win = run & (k >= k_lo)
+    ok = win & cur.defined
+    s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+    i32 = jnp.int32
+    acc = (
+        s_cos + jnp.where(ok, cur.cos, 0), s_sin + jnp.where(ok, cur.sin, 0),
+        cycles + ok.astype(i32), undefined + (win & ~cur.defined).astype(i32),
+        on1 + win.astype(i32), on2 + jnp.where(win, cur.onsets, 0),
+        chatter + jnp.where(win, cur.chatter, 0),
+    )  # fmt: skip
+    past = ln.past
+    if max_period:
+        new = _Past(_bits(ln.x), ln.prot, *cur)
+        shifted = jax.tree_util.tree_map(
+            lambda a, v: jnp.concatenate([v[:, None], a[:, :-1]], axis=1), past, new
+        )
+        past = jax.tree_util.tree_map(lambda a, b: jnp.where(run[:, None], a, b), shifted, past)
+    return _Lanes(
+        x=jnp.where(run, cur.x_end, ln.x), prot=jnp.where(run, cur.prot_end, ln.prot), acc=acc,
+        past=past, settled=jnp.where(hit, k, ln.settled), period=jnp.where(hit, period,
+                                                                           ln.period),
+    )  # fmt: skip
+
+
+def _cascade(k, ln: _Lanes, p, g, k_lo, k_hi, n, sizes: tuple[int, ...], max_period: int):
+    """Cycles ``k .. n - 1`` of the runs of ``ln`` (``_step``), while more than ``sizes[0]``
+    of them still need the event loop (not yet periodic, window not over); then the ones that
+    do are gathered into a batch of ``sizes[0]`` lanes, which goes on the same way with
+    ``sizes[1:]`` and is scattered back at the end (lane compaction: a few slow runs do not
+    keep the event loop running over the whole batch). Returns ``(k, ln)``."""
+    need = lambda k, ln: (ln.period == 0) & (k <= k_hi)  # noqa: E731
+    floor = sizes[0] if sizes else 0
+
+    def cond(c):
+        k, ln = c
+        return (k < n) & (jnp.sum(need(k, ln)) > floor)
+
+    def body(c):
+        k, ln = c
+        return k + 1, _step(k, ln, p, g, k_lo, k_hi, need(k, ln), max_period)
+
+    k, ln = jax.lax.while_loop(cond, body, (k, ln))
+    if not sizes:
+        return k, ln
+    m = ln.x.shape[0]
+    (idx,) = jnp.nonzero(need(k, ln), size=sizes[0], fill_value=m)  # m: out of range
+    take = lambda a: a.at[idx].get(mode="fill", fill_value=0)  # noqa: E731
+    sub = jax.tree_util.tree_map(take, (ln, p, g, k_lo, k_hi))
+    # Filler lanes get k_hi = -1 (never active) and are dropped when scattered back.
+    sub = (*sub[:4], jnp.where(idx < m, sub[4], -1))
+    k, out = _cascade(k, *sub, n, sizes[1:], max_period)
+    return k, jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), ln, out)
+
+
+def _fill(ln: _Lanes, k_lo, k_hi, max_period: int) -> _Lanes:
+    """The rest of the window of every frozen run in closed form from its period: a run
+    found periodic at cycle K with period p repeats, in cycle ``k >= K``, its stored cycle
+    ``K - p + i`` with ``i = (k - K) mod p`` (slot ``p - 1 - i``); the window cycles
+    ``max(K, k_lo) <= k <= k_hi`` of each residue ``i`` are counted exactly and added as
+    count x that cycle's terms. The end state is that of the cycle repeated at ``k_hi``."""
+    K, per = ln.settled, jnp.maximum(ln.period, 1)
+    frozen = ln.period > 0
+    lo = jnp.maximum(K, k_lo) - K  # window cycles t = k - K in [lo, hi]
+    hi = k_hi - K
+    i32 = jnp.int32
+    s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+    x, prot = ln.x, ln.prot
+    last = jnp.mod(hi, per)  # residue repeated at k_hi
+    for j in range(max_period):
+        e = jax.tree_util.tree_map(lambda a, j=j: a[:, j], ln.past)
+        i = per - 1 - j  # residue of slot j
+        use = frozen & (j < per)
+        cnt = jnp.where(use, jnp.maximum((hi - i) // per - (lo - 1 - i) // per, 0), 0)
+        n_ok = jnp.where(e.defined, cnt, 0)
+        s_cos = s_cos + jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.cos, 0)
+        s_sin = s_sin + jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.sin, 0)
+        cycles, undefined = cycles + n_ok.astype(i32), undefined + (cnt - n_ok).astype(i32)
+        on1, on2, chatter = on1 + cnt, on2 + cnt * e.onsets, chatter + cnt * e.chatter
+        end = use & (i == last)
+        x, prot = jnp.where(end, e.x_end, x), jnp.where(end, e.prot_end, prot)
+    acc = (s_cos, s_sin, cycles, undefined, on1, on2, chatter)
+    return ln._replace(x=x, prot=prot, acc=acc)
+
+
+def _levels(n: int) -> list[int]:
+    """Compacted batch sizes of ``_cascade``, largest first (an eighth of the last each,
+    at least ``MIN_LANES``)."""
+    out, m = [], n // 8
+    while m >= MIN_LANES:
+        out.append(m)
+        m //= 8
+    return out
+
+
+def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, compact=False):
+    """``run_batch`` plus ``settled`` ((runs,) int32: the cycle at which the shortcut took
+    over, -1 if none). Written over the whole batch (leading run axis), not vmapped: each
+    cycle runs the event loop only on the runs that still need it (not yet periodic, window
+    not over), compacted into a smaller batch when they are few, and skips it when there are
+    none; the loop ends after the batch's last window cycle, and ``_fill`` adds the periodic
+    rest of each frozen run's window in closed form."""
+    dtype = x.dtype
+    g = jax.vmap(lambda q: _segments(q, dtype))(p)
+    n_runs = x.shape[0]
+    zi, zf, no = jnp.zeros_like(k_hi), jnp.zeros_like(x), jnp.zeros_like(prot)
+    slots = max(max_period, 1)
+    nan_bits = jnp.full((n_runs, slots), _bits(jnp.asarray(jnp.nan, dtype)))  # never matches
+    zs = lambda a: jnp.zeros((n_runs, slots), a.dtype)  # noqa: E731
+    past = _Past(nan_bits, zs(no), zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf))
+    ln = _Lanes(x, prot, (zf, zf, zi, zi, zi, zi, zi), past, zi - 1, zi)
+    n = jnp.minimum(jnp.max(k_hi, initial=-1) + 1, n_cycles)
+    # Each compacted size is another copy of the event loop to compile (seconds each), so
+    # only grids large enough to repay it compact (``run_chunks``).
+    sizes = tuple(_levels(n_runs)) if compact else ()
+    _, ln = _cascade(jnp.int32(0), ln, p, g, k_lo, k_hi, n, sizes, max_period)
+    if max_period:
+        ln = _fill(ln, k_lo, k_hi, max_period)
+    s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+    x, prot = ln.x, ln.prot
+    phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
+    out = ExactResult(
+        phase=phase[:, None], resultant=resultant[:, None], cycles=cycles[:, None],
+        undefined=undefined[:, None], onsets=jnp.stack([on1, on2], axis=-1), chatter=chatter,
+        x=jnp.stack([jnp.full_like(x, p.ipep), x], axis=-1),
+        prot=jnp.stack([jnp.ones_like(prot), prot], axis=-1),
+    )  # fmt: skip
+    return out, ln.settled
+
+
+def run_one(
+    x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int, max_period: int = MAX_PERIOD
+) -> ExactResult:
     """Propagate one run over ``n_cycles`` cycles of L1 and reduce it to statistics.
 
     x, prot: () L2's initial state at t = 0 (L1 at IPEP, protracting).
     k_lo, k_hi: () int32, first and last window cycle of this run (``window_cycles``);
         cycles after ``k_hi`` are skipped, so the final state is at ``(k_hi + 1) T1``.
     n_cycles: static cycle count, at least ``k_hi + 1`` for every run of a batch.
+    max_period: static, the periodic-orbit shortcut (``docs/exact.md``): once L2's state at a
+        cycle start equals, bit for bit, its state 1..``max_period`` cycles earlier, the
+        float loop is periodic, and the cycles that follow are replayed from the stored
+        period instead of running the event loop (bit for bit what the event loop gives);
+        an uncoupled cycle ends in its exact start state (``_events``). 0 turns both off.
     """
-    dtype = x.dtype
-    g = _segments(p, dtype)
-    t1 = g.t1
-    i32 = jnp.int32
-    zi, zf = i32(0), jnp.zeros((), dtype)
-
-    def body(k, carry):
-        x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter = carry
-        cyc = _cycle(x, prot, p, g, k <= k_hi)
-        win = (k >= k_lo) & (k <= k_hi)
-        ok = win & cyc.defined
-        ang = (2 * math.pi) * (jnp.where(ok, cyc.first, 0) / t1)
-        return (
-            cyc.x, cyc.prot,
-            s_cos + jnp.where(ok, jnp.cos(ang), 0), s_sin + jnp.where(ok, jnp.sin(ang), 0),
-            cycles + ok.astype(i32), undefined + (win & ~cyc.defined).astype(i32),
-            on1 + win.astype(i32), on2 + jnp.where(win, cyc.onsets, 0),
-            chatter + jnp.where(win, cyc.chatter, 0),
-        )  # fmt: skip
-
-    carry = (x, prot, zf, zf, zi, zi, zi, zi, zi)
-    x, prot, s_cos, s_sin, cycles, undefined, on1, on2, chatter = jax.lax.fori_loop(
-        0, n_cycles, body, carry
-    )
-    phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
-    return ExactResult(
-        phase=phase[None], resultant=resultant[None], cycles=cycles[None],
-        undefined=undefined[None], onsets=jnp.stack([on1, on2]), chatter=chatter,
-        x=jnp.stack([jnp.asarray(p.ipep, dtype), x]), prot=jnp.stack([jnp.asarray(True), prot]),
-    )  # fmt: skip
+    one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], (x, prot, p, k_lo, k_hi))
+    out = run_batch(*one, n_cycles=n_cycles, max_period=max_period)
+    return jax.tree_util.tree_map(lambda a: a[0], out)
 
 
-def run_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int) -> ExactResult:
-    """``run_one`` vmapped over a leading run axis of every array leaf. Not jitted: see
-    ``compiled_batch``."""
-    fn = lambda *a: run_one(*a, n_cycles=n_cycles)  # noqa: E731
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0))(x, prot, p, k_lo, k_hi)
+def run_batch(
+    x,
+    prot,
+    p: ExactParams,
+    k_lo,
+    k_hi,
+    *,
+    n_cycles: int,
+    max_period: int = MAX_PERIOD,
+    compact: bool = False,
+) -> ExactResult:
+    """``run_one`` over a leading run axis of every array leaf; ``compact``: lane compaction
+    (``_cascade``). Not jitted: see ``compiled_batch``."""
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact)[0]
+
+
+def settled_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int,
+                  max_period: int = MAX_PERIOD, compact: bool = False
+                  ) -> tuple[ExactResult, jax.Array]:  # fmt: skip
+    """``run_batch`` and, per run, the first cycle that the shortcut replayed instead of
+    running the event loop ((runs,) int32, -1: none up to ``k_hi``). A diagnostic for
+    benchmarks and tests; not jitted."""
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact)
 
 
 _CACHE: dict = {}
 
 
-def compiled_batch(n_cycles: int):
+def compiled_batch(n_cycles: int, max_period: int = MAX_PERIOD, compact: bool = False):
     """A jitted ``run_batch`` sharded over the local devices along the run axis (as the Euler
-    engine's), cached per cycle count (static parameters retrace through the pytree)."""
-    if n_cycles not in _CACHE:
-        _CACHE[n_cycles] = simulate.sharded_jit(
-            lambda *a: run_batch(*a, n_cycles=n_cycles),  # noqa: E731
-            independent=True,
-        )
-    return _CACHE[n_cycles]
+    engine's), cached per setting (static parameters retrace through the pytree)."""
+    key = (n_cycles, max_period, compact)
+    if key not in _CACHE:
+        fn = lambda *a: run_batch(*a, n_cycles=n_cycles, max_period=max_period,  # noqa: E731
+                                  compact=compact)  # fmt: skip
+        _CACHE[key] = simulate.sharded_jit(fn, independent=True)
+    return _CACHE[key]
 
 
 def window_cycles(t1: np.ndarray, transient: float, window: float) -> tuple[np.ndarray, ...]:
@@ -374,13 +610,23 @@ def pair_grid(cfg) -> tuple[tuple, tuple[int, ...], int]:
 
 
 def run_chunks(
-    args: tuple, n_cycles: int, *, chunk_size: int, progress: Callable | None = None, **kw
+    args: tuple,
+    n_cycles: int,
+    *,
+    chunk_size: int,
+    progress: Callable | None = None,
+    max_period: int = MAX_PERIOD,
+    **kw,
 ) -> dict[str, np.ndarray]:
     """Run every row of ``args`` (from ``pair_grid``) in chunks of at most ``chunk_size``
     runs, sharded over the local devices (``simulate.map_chunks``; ``kw``: its ``store`` and
-    ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk. Returns the
+    ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk;
+    ``max_period``: the periodic-orbit shortcut (``run_one``; 0 = off, same results); grids
+    of at least ``COMPACT_MIN_RUNS`` runs compact their lanes (``_cascade``). Returns the
     ``ExactResult`` fields as numpy arrays with a leading run axis."""
-    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles,))
+    n_rows = args.n if isinstance(args, simulate.Rows) else len(args[0])
+    compact = n_rows >= COMPACT_MIN_RUNS
+    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles, max_period, compact))
     return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress, **kw)
 
 

@@ -128,6 +128,24 @@ def timed_sweep(args, n_cycles: int, chunk: int, max_period, engine=exact) -> tu
     return time.perf_counter() - t0, out
 
 
+def warm_rows(args, n_cycles: int, c_wall: float, chunks=(4096, 8192, 16384)) -> list[list[str]]:
+    """Rows: the shortcut (default max_period) over the whole grid twice per chunk size, in
+    this process. The first call compiles, besides the first chunk's loop, every compacted
+    batch size (lane compaction, up to tens of seconds); the second reuses them all, as a
+    second sweep in one session, or a cluster worker's later chunks, does."""
+    n = len(args[0])
+    rows = []
+    for chunk in chunks:
+        print(f"  warm calls, chunk {chunk} ...", file=sys.stderr, flush=True)
+        first, _ = timed_sweep(args, n_cycles, chunk, None)
+        t0 = time.perf_counter()
+        exact.run_chunks(args, n_cycles, chunk_size=chunk)
+        warm = time.perf_counter() - t0
+        rows.append([f"{chunk:,}", f"{first:.2f}", f"{warm:.2f}", f"{n / warm:.3g}",
+                     f"{c_wall / first:.2f}x", f"{c_wall / warm:.2f}x"])  # fmt: skip
+    return rows
+
+
 def settled(args, n_cycles: int, chunk: int, max_period: int) -> np.ndarray:
     """``exact.settled_batch`` over the grid, chunk by chunk: (runs,) first replayed cycle."""
     import jax
@@ -229,6 +247,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     header = ["engine", "chunk", "wall [s]", "runs/s", "vs before (chunk 4096)", "vs C Euler"]
     print(render("1. Dense M1 sweep", header, rows, note))
+    header = ["chunk", "first call [s]", "second call [s]", "runs/s (second)",
+              "vs C (first)", "vs C (second)"]  # fmt: skip
+    note = (
+        "Shortcut, default max_period, the same grid; the C wall is the one above. The "
+        "first call's wall includes compiling the compacted batch sizes."
+    )
+    print(
+        render(
+            "1b. Compiled once, called twice", header, warm_rows(run_args, n_cycles, c_wall), note
+        )
+    )
     print("  share (settled_batch) ...", file=sys.stderr, flush=True)
     share = {}
     for mp in (4, 1):

@@ -8,7 +8,8 @@ the panels (``fig4_B1.png``, ...). ``quick`` runs every panel on reduced grids (
 run uses the shipped configs as they are (``docs/reproduction.md`` gives its wall time).
 ``legjax reproduce [--quick] [-o DIR]`` and ``experiments/reproduce_paper.py`` call it.
 ``reproduce(out_dir, beyond=True)`` (``legjax reproduce --beyond``) draws instead the panels of
-``docs/beyond.md`` (combined one-way mechanisms on a pair, ``legjax.theory.combined``).
+``docs/beyond.md`` (combined one-way mechanisms on a pair, ``legjax.theory.combined``; the
+hexapod's and the two-way pairs' phase states, ``legjax.theory.netmap``).
 ``gallery(out_dir)`` (``legjax reproduce --gallery``) writes exactly the images the README
 shows (``GALLERY``) into ``docs/img/``.
 """
@@ -52,6 +53,19 @@ BEYOND = {
 }  # fmt: skip
 # quick -> (points per chart axis, speeds of the profiles, nx and n_max of combined.chart)
 BEYOND_GRID = {False: (41, 96, dict(nx=201, n_max=400)), True: (8, 12, dict(nx=41, n_max=200))}
+# docs/beyond.md, networks (legjax.theory.netmap.sweep): quick -> Fig. 2 phase states (speeds:
+# None = every other speed of configs/fig2.toml's grid in [0.7, 0.95] plus 0.9; starts) and
+# the two-way pairs' grid (speeds, alpha factors, starts per cell)
+BEYOND_NET = {
+    False: dict(fig2=(None, 30), two_way=((0.2, 0.4, 0.6, 0.8, 1.0),
+                                          (-1.0, -0.5, -0.25, 0.25, 0.5, 1.0, 1.5), 8)),
+    True: dict(fig2=((0.761, 0.816, 0.927), 8), two_way=((0.4, 0.8), (-0.5, 0.5), 4)),
+}  # fmt: skip
+TWO_WAY = {  # config -> (panel title, what its sweep.alpha factor is)
+    "two_way_pair": ("M3 <-> M3 (two_way_pair.toml)", r"$\alpha_3$ both ways (position units)"),
+    "two_way_mixed": ("M1 -0.6 + M2 0.25 forward, M3 backward (two_way_mixed.toml)",
+                      r"backward $\alpha_3$ (position units)"),
+}  # fmt: skip
 PROFILES = {
     "M2 0.25": {2: 0.25},
     "M1 -0.6 + M2 0.25": {1: -0.6, 2: 0.25},
@@ -204,10 +218,52 @@ def _beyond_profiles(out: Path, quick: bool) -> list[Path]:
     return [beyond_plot.plot_profiles(charts, out / "beyond_profiles.png")]
 
 
+def _fig2_speeds(cfg) -> np.ndarray:
+    """Every other speed of the config's grid in [0.7, 0.95], plus 0.9 (docs/beyond.md's
+    table holds all of them)."""
+    v = np.asarray(cfg.vbar, float)
+    return np.union1d(v[(v >= 0.7) & (v <= 0.95)][::2], [0.9])
+
+
+def _beyond_fig2_states(out: Path, quick: bool) -> list[Path]:
+    """Fig. 2's phase states from the hexapod's return map vs vbar (``netmap.sweep``)."""
+    from legjax.plot import beyond as beyond_plot
+    from legjax.theory import netmap
+
+    cfg = _config("fig2", False)
+    speeds, starts = BEYOND_NET[quick]["fig2"]
+    v = _fig2_speeds(cfg) if speeds is None else np.asarray(speeds, float)
+    ds = netmap.sweep(cfg, v, starts=starts)
+    ds.to_netcdf(out / "beyond_fig2_states.nc")
+    note = f", {starts} starts per speed (seed {ds.attrs['seed']}; the doc's table: 100)"
+    return [beyond_plot.plot_fig2_states(ds, out / "beyond_fig2_states.png", note=note)]
+
+
+def _beyond_two_way(out: Path, quick: bool) -> list[Path]:
+    """The two-way pairs' phase states over (vbar, alpha) (``netmap.sweep``), one dataset per
+    config beside the panel."""
+    from legjax.plot import beyond as beyond_plot
+    from legjax.theory import netmap
+
+    speeds, scales, starts = BEYOND_NET[quick]["two_way"]
+    charts = {}
+    for name, (title, label) in TWO_WAY.items():
+        ds = netmap.sweep(_config(name, False), speeds, scales, starts=starts)
+        ds.attrs["alpha_label"] = label
+        ds.to_netcdf(out / f"beyond_{name}.nc")
+        charts[title] = ds
+    return [beyond_plot.plot_two_way(charts, out / "beyond_two_way.png")]
+
+
 def beyond_panels(quick: bool) -> list[tuple[str, Callable[[Path], list[Path]]]]:
     """(name, builder) of ``docs/beyond.md``'s panels (``legjax reproduce --beyond``)."""
     todo = [(name, lambda o, n=name: _beyond_chart(o, quick, n)) for name in BEYOND]
-    return [*todo, ("beyond_profiles", lambda o: _beyond_profiles(o, quick))]
+    return [
+        *todo,
+        ("beyond_profiles", lambda o: _beyond_profiles(o, quick)),
+        ("beyond_fig2_states", lambda o: _beyond_fig2_states(o, quick)),
+        ("beyond_two_way", lambda o: _beyond_two_way(o, quick)),
+    ]
 
 
 def reproduce(out_dir, *, quick: bool = False, progress=None,

@@ -107,8 +107,8 @@ def _parser() -> argparse.ArgumentParser:
                    "into docs/img/ unless -o (charts 100 x 100: about 2 minutes; with --quick "
                    "under a minute)")  # fmt: skip
     r.add_argument("--beyond", action="store_true", help="instead, the panels of "
-                   "docs/beyond.md: combined mechanisms on a pair (about 15 minutes; with "
-                   "--quick under a minute)")  # fmt: skip
+                   "docs/beyond.md: combined mechanisms on a pair, Fig. 2's and two-way "
+                   "pairs' phase states (about 10 minutes; --quick under a minute)")  # fmt: skip
     r.add_argument("-o", "--output", help="folder for the PNGs (default: results/reproduce, "
                    "with --gallery docs/img, with --beyond results/beyond)")  # fmt: skip
     i = sub.add_parser("info", help="print what a cube holds")

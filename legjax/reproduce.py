@@ -58,7 +58,7 @@ BEYOND_GRID = {False: (41, 96, dict(nx=201, n_max=400)), True: (8, 12, dict(nx=4
 # the two-way pairs' grid (speeds, alpha factors, starts per cell)
 BEYOND_NET = {
     False: dict(fig2=(None, 30), two_way=((0.2, 0.4, 0.6, 0.8, 1.0),
-                                          (-1.0, -0.5, -0.25, 0.25, 0.5, 1.0, 1.5), 8)),
+                                          (-1.0, -0.5, -0.25, 0.25, 0.5, 1.0, 1.5), 20)),
     True: dict(fig2=((0.761, 0.816, 0.927), 8), two_way=((0.4, 0.8), (-0.5, 0.5), 6)),
 }  # fmt: skip
 TWO_WAY = {  # config -> (panel title, what its sweep.alpha factor is)

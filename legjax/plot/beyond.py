@@ -1,5 +1,5 @@
 """Panels of ``docs/beyond.md``: combined one-way mechanisms on a pair
-(``legjax.theory.combined``).
+(``legjax.theory.combined``) and network phase states (``legjax.theory.netmap``).
 
 ``plot_combined(ds, out)`` draws a combined chart (two swept parameters, e.g. (alpha1, alpha2)
 at a fixed vbar, or (vbar, alpha1)) as four images with colour bars: the number of stable fixed
@@ -7,6 +7,9 @@ points, the measure of the neutral continua, the convergence rate (contraction p
 slowest stable point, ``combined.local_class``) and the cycles to within 1e-3.
 ``plot_profiles(charts, out)`` draws the same quantities along vbar for a few coupling sets
 side by side (the answer to the funnel question).
+``plot_fig2_states(ds, out)`` and ``plot_two_way(charts, out)`` draw network phase states
+(``legjax.theory.netmap.sweep`` datasets): the hexapod's count and R3 phases of the states
+against vbar, and the two-way pairs' number and class of states over (vbar, alpha).
 matplotlib is imported lazily (Agg backend).
 """
 

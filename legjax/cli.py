@@ -97,10 +97,11 @@ def _parser() -> argparse.ArgumentParser:
         v.add_argument("--overwrite", action="store_true",
                        help="recompute, even over an OUT of another kind or config")  # fmt: skip
     r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs",
-                       description="Every figure panel of the paper as PNGs. The full run "
-                       "(the shipped configs) takes hours on 2 cores, most of it the 400 x "
-                       "400 M3 chart (docs/reproduction.md); --quick about 1 minute. Ends "
-                       "with a table of wall times per figure.")  # fmt: skip
+                       description="Every figure panel of the paper as PNGs, into "
+                       "results/reproduce unless -o. The full run (the shipped configs) "
+                       "takes an estimated 6 to 50 hours on 2 cores, nearly all of it the "
+                       "400 x 400 M3 chart (docs/reproduction.md); --quick about 1 minute. "
+                       "Ends with a table of wall times per figure.")  # fmt: skip
     r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
                    "cores (run in CI)")  # fmt: skip
     r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "
@@ -108,7 +109,7 @@ def _parser() -> argparse.ArgumentParser:
                    "under a minute)")  # fmt: skip
     r.add_argument("--beyond", action="store_true", help="instead, the panels of "
                    "docs/beyond.md: combined mechanisms on a pair (about 15 minutes; with "
-                   "--quick under a minute)")  # fmt: skip
+                   "--quick about 10 s)")  # fmt: skip
     r.add_argument("-o", "--output", help="folder for the PNGs (default: results/reproduce, "
                    "with --gallery docs/img, with --beyond results/beyond)")  # fmt: skip
     i = sub.add_parser("info", help="print what a cube holds")

@@ -105,8 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
                    "cores (run in CI)")  # fmt: skip
     r.add_argument("--gallery", action="store_true", help="only the README's gallery images, "
-                   "into docs/img/ unless -o (charts 100 x 100: about 2 minutes; with --quick "
-                   "under a minute)")  # fmt: skip
+                   "into docs/img/ unless -o (charts 100 x 100: about 3 minutes; with --quick "
+                   "about 25 s)")  # fmt: skip
     r.add_argument("--beyond", action="store_true", help="instead, the panels of "
                    "docs/beyond.md: combined mechanisms on a pair (about 15 minutes; with "
                    "--quick about 10 s)")  # fmt: skip

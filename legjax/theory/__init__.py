@@ -18,6 +18,7 @@ from legjax.theory.returnmap import Density as Density
 from legjax.theory.returnmap import FixedSet as FixedSet
 from legjax.theory.returnmap import Piece as Piece
 from legjax.theory.returnmap import PiecewiseMap as PiecewiseMap
+from legjax.theory.returnmap import PrecisionWarning as PrecisionWarning
 from legjax.theory.returnmap import _start as _start  # used by m3dyn's tables
 from legjax.theory.returnmap import asymptotic as asymptotic
 from legjax.theory.returnmap import classify as classify

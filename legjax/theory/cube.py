@@ -40,6 +40,7 @@ def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None, 
     names = ("atom_mass", "undefined_mass", "max_iterations", "pieces", "unconverged_mass")
     extra = {k: np.zeros(shape) for k in names}
     fallback = np.zeros(shape, bool)
+    too_costly = np.zeros(shape, bool)
     geom = dict(iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c, vp=cfg.vp)
     t0, done, total = time.perf_counter(), 0, int(np.prod(shape))
     for i, start in enumerate(cfg.starts):
@@ -48,6 +49,7 @@ def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None, 
                 asym = theory.asymptotic(cfg.mechanism, float(v), float(a), start,
                                          arithmetic=arithmetic, **geom)  # fmt: skip
                 fallback[i, j, k] = asym.arithmetic == "exact fallback"
+                too_costly[i, j, k] = asym.arithmetic == "float (exact too costly)"
                 d = asym.density()
                 dens[i, j, k] = d.binned(cfg.bin_width)
                 extra["atom_mass"][i, j, k] = d.atoms[:, 1].sum()
@@ -65,6 +67,9 @@ def run_theory(cfg: Config, progress: Callable[[int, int], None] | None = None, 
     ds["exact_fallback"] = (("start", "alpha", "vbar"), fallback,
                             {"long_name": "slice recomputed in rationals (a float comparison "
                              "too close to call)"})  # fmt: skip
+    ds["float_only"] = (("start", "alpha", "vbar"), too_costly,
+                        {"long_name": "slice computed by the plain float walk: too costly to "
+                         "decide exactly (theory.PrecisionWarning)"})  # fmt: skip
     ds.attrs["arithmetic"] = {
         "guarded": "guarded floats, exact (Fraction) fallback: every branch as exact arithmetic",
         "float": "plain floats, tolerance-based: branches may differ from exact arithmetic",

@@ -32,6 +32,17 @@ class Undecided(ArithmeticError):
     exact computation (``Fraction`` of the same float inputs) can decide it."""
 
 
+class TooCostly(Undecided):
+    """A guarded walk that needs more than ``EXACT_BUDGET`` exact decisions: the
+    float errors there are as large as the quantities decided (e.g. 1 - vbar one ulp from 0,
+    every cycle too close to call) and the exact recomputation grows with every cycle."""
+
+
+# Exact decisions one guarded walk may take. Typical walks take 0-2 (the paper's grids);
+# vbar = 1 - 2**-53 on M3 takes thousands, for many minutes, and the Fraction walk as long.
+EXACT_BUDGET = 1000
+
+
 class Fl:
     """A float64 value ``v`` with a bound ``e`` on its distance to the exact value of the same
     computation done in rationals from the same (dyadic) float inputs.
@@ -339,6 +350,7 @@ class Oracle:
         self.x, self.lo, self.hi, self.tol = x, lo, hi, tol
         self.guarded = type(x) is Fl
         self.tie, self.hi_form, self.n = tie, None, 0
+        self.spent = [0]  # exact decisions taken (a guarded walk shares one count)
         self.trace: list[int] = []  # guarded: every sign returned, in order (for replays)
         # guarded: exact_form(prefix) -> the exact form (in x0) of the comparison that follows
         # the signs ``prefix`` of the current cycle (set per cycle by the caller); n0: where
@@ -431,6 +443,9 @@ class Oracle:
             self.hi, self.hi_form, self.contest = _fl(_root(best)), best, [best]
 
     def _exact_decide(self, h: Aff, he: Aff) -> int:
+        self.spent[0] += 1
+        if self.spent[0] > EXACT_BUDGET:
+            raise TooCostly(h)
         x = self.x_exact()
         if he.b != 0:
             r = -he.a / he.b

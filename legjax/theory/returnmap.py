@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import warnings
 from collections.abc import Callable
 from fractions import Fraction
 
@@ -32,11 +33,13 @@ import numpy as np
 
 from legjax.theory.cycle import (
     _SAFETY,
+    EXACT_BUDGET,
     Aff,
     Fl,
     Geometry,
     Num,
     Oracle,
+    TooCostly,
     Undecided,
     _fl,
     _root,
@@ -164,6 +167,7 @@ class _Shadow:
     """
 
     def __init__(self, g: Geometry, max_events: int):
+        self.spent = [0]  # exact decisions of the walk's oracles (cycle.EXACT_BUDGET)
         self.g = dataclasses.replace(
             g, **{f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "c", "vp")},
             a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
@@ -324,6 +328,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
     shadow: the guarded walk's ``_Shadow`` (exact ties and zero tests), None otherwise."""
     exact = _exact_semantics(g)
     orc = Oracle(x, lo, hi, 0.0 if exact else 64 * np.finfo(float).eps, tie)
+    if shadow is not None:
+        orc.spent = shadow.spent  # one budget for the whole walk
     chain = _Chain(shadow) if shadow is not None else None
     states = [(Aff(x * 0, x * 0 + 1), prot)]
     seqs: list[tuple[str, ...]] = []
@@ -576,9 +582,23 @@ def _decided(mechanism, vbar, alpha, geom: dict, arithmetic: str, walk: Callable
             ga = geometry(mechanism, kind(float(vbar)), tuple(kind(float(a)) for a in alphas),
                           **{k: kind(float(v)) for k, v in full.items()})  # fmt: skip
             return g, _as_floats(walk(ga)), name
+        except TooCostly:
+            break  # the rationals would take as long: say so, and give the float walk
         except Undecided:
             continue
-    raise AssertionError("exact arithmetic is never Undecided")
+    else:
+        raise AssertionError("exact arithmetic is never Undecided")
+    warnings.warn(
+        f"theory: M{mechanism} at vbar={float(vbar)!r}, alpha={alpha!r}: the float errors are "
+        f"as large as the quantities decided (more than {EXACT_BUDGET} exact decisions in one "
+        "walk); the result is the plain float walk, whose branches may differ from exact "
+        "arithmetic (PiecewiseMap.arithmetic == 'float (exact too costly)')",
+        PrecisionWarning, stacklevel=3)  # fmt: skip
+    return g, walk(g), "float (exact too costly)"
+
+
+class PrecisionWarning(UserWarning):
+    """A theory result that could not be decided as exact arithmetic decides it."""
 
 
 def _as_floats(pieces) -> tuple[Piece, ...]:

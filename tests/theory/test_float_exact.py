@@ -6,6 +6,7 @@ float calls are the defaults (guarded floats with an exact fallback, ``returnmap
 Before, plain floats ran a tolerance-based walk that was silently wrong at the points below.
 """
 
+import math
 from fractions import Fraction as F
 
 import numpy as np
@@ -177,3 +178,20 @@ def test_cli_does_not_keep_a_float_walk_theory_cube(tmp_path, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "float walk" in err and "--overwrite" in err and err.count("\n") == 1
+
+
+def test_a_walk_too_costly_to_decide_exactly_is_flagged_not_stalled():
+    """M3 at vbar = 1 - 2**-53 (a hypothesis draw of test_density_matches_histogram_of_phi_star):
+    1 - vbar is one ulp, every cycle's comparisons are too close to call in floats, and the
+    exact recomputation took thousands of decisions and many minutes (the suite stalled). The
+    walk now stops at cycle.EXACT_BUDGET, warns (theory.PrecisionWarning) and says so in
+    ``arithmetic``; a paper point stays within the budget. Catches the stall and a float result
+    passed off as decided."""
+    from legjax.theory import cycle
+
+    v = math.nextafter(1.0, 0.0)
+    with pytest.warns(theory.PrecisionWarning, match="exact"):
+        m = theory.asymptotic(3, v, 0.1, "protraction")
+    assert m.arithmetic == "float (exact too costly)"
+    assert cycle.EXACT_BUDGET >= 100
+    assert theory.asymptotic(3, 0.5, 0.6, "protraction").arithmetic == "guarded"

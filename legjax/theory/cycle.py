@@ -33,14 +33,22 @@ class Undecided(ArithmeticError):
 
 
 class TooCostly(Undecided):
-    """A guarded walk that needs more than ``EXACT_BUDGET`` exact decisions: the
+    """A guarded walk whose exact decisions cost more than ``EXACT_BUDGET`` (bits summed): the
     float errors there are as large as the quantities decided (e.g. 1 - vbar one ulp from 0,
     every cycle too close to call) and the exact recomputation grows with every cycle."""
 
 
-# Exact decisions one guarded walk may take. Typical walks take 0-2 (the paper's grids);
-# vbar = 1 - 2**-53 on M3 takes thousands, for many minutes, and the Fraction walk as long.
-EXACT_BUDGET = 1000
+# Exact work one guarded walk may do, as the sum over its exact decisions of the size (bits of
+# the denominator) of the form decided: a guard on cost, not a proof of it. Paper points need
+# at most ~1.1e7 (M3 at (0.5, 0.1), retraction: 650 decisions of up to 17,521 bits, 1.5 s);
+# M3 at vbar = 1 - 2**-53, where every cycle needs an exact decision of ~25,000 bits, passes
+# 1e8 (this budget) in about 18 s and would then run for many minutes (the Fraction walk as long).
+EXACT_BUDGET = 100_000_000
+
+
+def _bits(q) -> int:
+    """Bits of the denominator of an exact number (0 for a float or an int)."""
+    return q.denominator.bit_length() if isinstance(q, Fraction) else 0
 
 
 class Fl:
@@ -350,7 +358,7 @@ class Oracle:
         self.x, self.lo, self.hi, self.tol = x, lo, hi, tol
         self.guarded = type(x) is Fl
         self.tie, self.hi_form, self.n = tie, None, 0
-        self.spent = [0]  # exact decisions taken (a guarded walk shares one count)
+        self.spent = [0]  # exact work done (``EXACT_BUDGET``; a guarded walk shares one count)
         self.trace: list[int] = []  # guarded: every sign returned, in order (for replays)
         # guarded: exact_form(prefix) -> the exact form (in x0) of the comparison that follows
         # the signs ``prefix`` of the current cycle (set per cycle by the caller); n0: where
@@ -443,7 +451,7 @@ class Oracle:
             self.hi, self.hi_form, self.contest = _fl(_root(best)), best, [best]
 
     def _exact_decide(self, h: Aff, he: Aff) -> int:
-        self.spent[0] += 1
+        self.spent[0] += max(_bits(he.a), _bits(he.b))
         if self.spent[0] > EXACT_BUDGET:
             raise TooCostly(h)
         x = self.x_exact()

@@ -167,7 +167,7 @@ class _Shadow:
     """
 
     def __init__(self, g: Geometry, max_events: int):
-        self.spent = [0]  # exact decisions of the walk's oracles (cycle.EXACT_BUDGET)
+        self.spent = [0]  # exact work of the walk's oracles (cycle.EXACT_BUDGET)
         self.g = dataclasses.replace(
             g, **{f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "c", "vp")},
             a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
@@ -590,8 +590,8 @@ def _decided(mechanism, vbar, alpha, geom: dict, arithmetic: str, walk: Callable
         raise AssertionError("exact arithmetic is never Undecided")
     warnings.warn(
         f"theory: M{mechanism} at vbar={float(vbar)!r}, alpha={alpha!r}: the float errors are "
-        f"as large as the quantities decided (more than {EXACT_BUDGET} exact decisions in one "
-        "walk); the result is the plain float walk, whose branches may differ from exact "
+        f"as large as the quantities decided (exact work over {EXACT_BUDGET:.0e} bits); "
+        "the result is the plain float walk, whose branches may differ from exact "
         "arithmetic (PiecewiseMap.arithmetic == 'float (exact too costly)')",
         PrecisionWarning, stacklevel=3)  # fmt: skip
     return g, walk(g), "float (exact too costly)"

@@ -183,10 +183,11 @@ def test_cli_does_not_keep_a_float_walk_theory_cube(tmp_path, capsys):
 def test_a_walk_too_costly_to_decide_exactly_is_flagged_not_stalled():
     """M3 at vbar = 1 - 2**-53 (a hypothesis draw of test_density_matches_histogram_of_phi_star):
     1 - vbar is one ulp, every cycle's comparisons are too close to call in floats, and the
-    exact recomputation took thousands of decisions and many minutes (the suite stalled). The
-    walk now stops at cycle.EXACT_BUDGET, warns (theory.PrecisionWarning) and says so in
-    ``arithmetic``; a paper point stays within the budget. Catches the stall and a float result
-    passed off as decided."""
+    exact recomputation's rationals grew past 25,000 bits and ran for many minutes (the suite
+    stalled). The walk now stops at forms of cycle.EXACT_BUDGET bits, warns
+    (theory.PrecisionWarning) and says so in ``arithmetic``; paper points, including M3 at
+    (0.5, 2.5) with over 1000 cheap exact decisions, stay guarded. Catches the stall, a float
+    result passed off as decided, and a budget that flags cheap exact work."""
     from legjax.theory import cycle
 
     v = math.nextafter(1.0, 0.0)
@@ -195,3 +196,5 @@ def test_a_walk_too_costly_to_decide_exactly_is_flagged_not_stalled():
     assert m.arithmetic == "float (exact too costly)"
     assert cycle.EXACT_BUDGET >= 100
     assert theory.asymptotic(3, 0.5, 0.6, "protraction").arithmetic == "guarded"
+    for start in theory.STARTS:
+        assert theory.iterate(3, 0.5, 2.5, start, 3).arithmetic == "guarded"

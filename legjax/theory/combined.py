@@ -25,7 +25,6 @@ Arithmetic (what the numbers can be trusted for):
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from fractions import Fraction
 from typing import NamedTuple
@@ -33,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from legjax.theory import returnmap
-from legjax.theory.returnmap import FixedSet, PiecewiseMap, local_class
+from legjax.theory.returnmap import FixedSet, PiecewiseMap, domain_sides, local_class
 
 MECHANISMS = (1, 2, 3)
 EPS_STATE = 1e-3  # "within 1e-3": the convergence target of the cycle counts (state and phase)
@@ -115,14 +114,14 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
     ``vbar``, in exact rationals (module docstring). Geometry keywords: iaep, ipep, c, vp."""
     mechs, alphas = _args(couplings)
     v = exact(vbar)
-    sets = _dedupe(returnmap.fixed_points(mechs, v, alphas, **geom))
+    sets = tuple(returnmap.fixed_points(mechs, v, alphas, **geom))
     maps = {c: returnmap.first_return(mechs, v, alphas, s, **geom)
             for c, s in ((False, "retraction"), (True, "protraction"))}  # fmt: skip
     g = maps[False].geometry
     D, T1 = float(g.D), float(g.T1)
     iso = [s for s in sets if s.lo == s.hi]
     cont = [s for s in sets if s.lo < s.hi]
-    local = {id(s): local_class(*_sides(s, g)) for s in iso}
+    local = {id(s): local_class(*domain_sides(s, g)) for s in iso}
     stable = [s for s in iso if local[id(s)][0] == "stable"]
     half = sum(local[id(s)][0] == "half-stable" for s in iso)
     half += sum(e[1] == "half-stable" for s in cont for e in s.edges)
@@ -131,7 +130,7 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
     if stable:
         slow = max(stable, key=lambda s: local[id(s)][1])
         rate = local[id(slow)][1]
-        mult_l, mult_r = (math.nan if m is None else float(m) for m in _sides(slow, g))
+        mult_l, mult_r = (math.nan if m is None else float(m) for m in domain_sides(slow, g))
         phase, steps = _onset_at(maps[slow.protracting], slow.lo, T1)
     width = {c: sum(s.hi - s.lo for s in cont if s.protracting == c) / D for c in (False, True)}
     funnel = {c: _union([iv for s in cont if s.protracting == c
@@ -144,37 +143,6 @@ def cell(couplings: dict[int, float], vbar, **geom) -> Cell:
         funnel_p=funnel[True], rate=rate, mult_left=mult_l, mult_right=mult_r, phase=phase,
         steps=steps, sets=sets,
     )  # fmt: skip
-
-
-def _dedupe(sets) -> tuple[FixedSet, ...]:
-    """One isolated point per (colour, position): ``theory.fixed_points`` finds a point on a
-    breakpoint from both pieces (within 1e-9), each knowing the other side's multiplier only
-    where the map is continuous; the merged point takes each side from whichever knows it."""
-    out: list[FixedSet] = []
-    for s in sets:
-        twin = next((i for i, t in enumerate(out) if t.lo == t.hi and s.lo == s.hi
-                     and t.protracting == s.protracting and abs(t.lo - s.lo) <= 1e-9),
-                    None)  # fmt: skip
-        if twin is None:
-            out.append(s)
-            continue
-        t = out[twin]
-        left = t.left if t.left is not None else s.left
-        right = t.right if t.right is not None else s.right
-        out[twin] = dataclasses.replace(t, left=left, right=right)
-    return tuple(out)
-
-
-def _sides(s: FixedSet, g) -> tuple[float | None, float | None]:
-    """The one-sided multipliers of an isolated point; at IPEP or IAEP the side outside the
-    domain (None in ``theory.fixed_points``, as if the map jumped) is the inside one."""
-    lo, hi = float(min(g.ipep, g.iaep)), float(max(g.ipep, g.iaep))
-    left, right = s.left, s.right
-    if s.lo <= lo and left is None:
-        left = right
-    if s.hi >= hi and right is None:
-        right = left
-    return left, right
 
 
 def _onset_at(m: PiecewiseMap, x: float, T1: float) -> tuple[float, int]:
@@ -221,7 +189,7 @@ def neutral_phases(couplings: dict[int, float], vbar, c: Cell | None = None,
                                                                  s.hi, T1)]  # fmt: skip
     g = maps[False].geometry
     for s in c.sets:
-        if s.lo == s.hi and local_class(*_sides(s, g))[0] == "stable":
+        if s.lo == s.hi and local_class(*domain_sides(s, g))[0] == "stable":
             phi = _phase_at(maps[s.protracting], s.lo, T1)
             out.append((phi, phi))
     return sorted(out)
@@ -297,7 +265,7 @@ def basin(couplings: dict[int, float], vbar, c: Cell | None = None, *, nx: int =
     cyc_x, cyc_phi = np.full(x.shape, -1), np.full(x.shape, -1)
     g = maps[False].geometry
     for s in c.sets:
-        if not (s.lo == s.hi and local_class(*_sides(s, g))[0] == "stable"):
+        if not (s.lo == s.hi and local_class(*domain_sides(s, g))[0] == "stable"):
             continue
         end = (np.abs(X[-1] - s.lo) <= END_TOL) & (P[-1] == s.protracting)
         near = (np.abs(X - s.lo) <= EPS_STATE) & (P == s.protracting)

@@ -849,9 +849,7 @@ def _isolated(sets: list[FixedSet], g: Geometry) -> list[FixedSet]:
 
     A point on a breakpoint is found from the pieces on both sides, each knowing the other
     side's multiplier only where the map is continuous: the twins merge, each side taken from
-    whichever knows it. At IPEP or IAEP the side outside the domain is the inside one (no
-    start lies beyond it)."""
-    lo, hi = float(min(g.ipep, g.iaep)), float(max(g.ipep, g.iaep))
+    whichever knows it. Classes from ``domain_sides``."""
     out: list[FixedSet] = []
     for s in sets:
         twin = next((i for i, t in enumerate(out) if s.lo == s.hi and t.lo == t.hi
@@ -865,12 +863,19 @@ def _isolated(sets: list[FixedSet], g: Geometry) -> list[FixedSet]:
         else:
             out.append(s)
     for i, s in enumerate(out):
-        if s.lo < s.hi:
-            continue
-        left = s.right if s.left is None and s.lo <= lo else s.left
-        right = left if s.right is None and s.hi >= hi else s.right
-        out[i] = dataclasses.replace(s, classification=local_class(left, right)[0])
+        if s.lo == s.hi:
+            out[i] = dataclasses.replace(s, classification=local_class(*domain_sides(s, g))[0])
     return out
+
+
+def domain_sides(s: FixedSet, g: Geometry) -> tuple[float | None, float | None]:
+    """The one-sided multipliers of an isolated point; at IPEP or IAEP the side outside the
+    domain (None in ``FixedSet``, as if the map jumped) is the inside one: no start lies
+    beyond it."""
+    lo, hi = float(min(g.ipep, g.iaep)), float(max(g.ipep, g.iaep))
+    left = s.right if s.left is None and s.lo <= lo else s.left
+    right = left if s.right is None and s.hi >= hi else s.right
+    return left, right
 
 
 def local_class(left: float | None, right: float | None) -> tuple[str, float]:

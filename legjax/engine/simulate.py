@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from legjax.engine import euler_events
 from legjax.engine.backend import float64
 from legjax.engine.model import (
     LegState,
@@ -275,15 +276,37 @@ def run_batch(
     n_window: int,
     ref: int = 0,
     unroll: int = 1,
+    events: bool = True,
 ) -> RunResult:
     """``run_one`` over a leading run axis of every array leaf (the one batching boundary of
     the package): the run axis is moved last, so ``run_one`` works on contiguous per-leg rows,
-    and moved back in the results. Not jitted: see ``compiled_batch``."""
+    and moved back in the results. Not jitted: see ``compiled_batch``.
+
+    events: pairs that ``euler_events.applies`` to (M1 or M2 from the reference leg) run
+    from event to event (``run_events``: the same onsets, bit for bit, several times faster);
+    False forces the step-by-step scan."""
     last = lambda a: None if a is None else jnp.moveaxis(a, 0, -1)  # noqa: E731
     state = LegState(last(state.x), last(state.prot), last(state.t))
     p = dataclasses.replace(p, alpha=last(p.alpha))
-    res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll)
+    if events and euler_events.applies(state, p, ref):
+        res = run_events(state, p, n_transient=n_transient, n_window=n_window)
+    else:
+        res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref,
+                      unroll=unroll)  # fmt: skip
     return jax.tree_util.tree_map(last, res)
+
+
+def run_events(state: LegState, p: StepParams, *, n_transient: int, n_window: int) -> RunResult:
+    """``run_one`` from event to event (``legjax.engine.euler_events``: the same trajectory,
+    bit for bit), for a batch that ``euler_events.applies`` to; state (2, *B)."""
+    x, prot, acc = euler_events.run_pair(state, p, n_transient=n_transient, n_window=n_window)
+    phase, resultant = circular_summary(acc.s_cos, acc.s_sin, acc.cycles)
+    return RunResult(
+        phase=phase[None], resultant=resultant[None], cycles=acc.cycles[None],
+        undefined=acc.undefined[None], onsets=acc.onsets,
+        last_onset=jnp.where(acc.last >= 0, acc.last + n_transient, -1), chatter=acc.chatter,
+        overflow=jnp.zeros_like(acc.chatter), x=x, prot=prot,
+    )  # fmt: skip
 
 
 _CACHE: dict = {}
@@ -314,15 +337,20 @@ def sharded_jit(fn, *, independent: bool = False):
     return jax.jit(fn, in_shardings=shard, out_shardings=shard)
 
 
-def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 1):
+def compiled_batch(
+    n_transient: int, n_window: int, ref: int = 0, unroll: int = 1, events: bool = True
+):
     """A jitted ``run_batch`` for the given static settings, sharded over all local devices
-    along the run axis (a no-op on one device). Cached per setting."""
-    key = (n_transient, n_window, ref, unroll)
+    along the run axis (a no-op on one device; each device runs its own event loop, see
+    ``sharded_jit``). Cached per setting."""
+    key = (n_transient, n_window, ref, unroll, events)
     if key not in _CACHE:
         fn = lambda s, q: run_batch(  # noqa: E731
-            s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
+            s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll,
+            events=events,
         )
-        _CACHE[key] = sharded_jit(fn)
+        # The event loop is a while_loop: shard_map lets each device stop when its runs do.
+        _CACHE[key] = sharded_jit(fn, independent=events)
     return _CACHE[key]
 
 

@@ -94,13 +94,16 @@ def _binade(x):
     mask = jnp.asarray(0x7FF << 52 if x.dtype == jnp.float64 else 0xFF << 23, ints)
     bits = jax.lax.bitcast_convert_type(jnp.abs(x), ints) & mask
     p2 = jax.lax.bitcast_convert_type(bits, x.dtype)  # 2^e, exactly
+    p2 = jnp.where(p2 > 0, p2, jnp.nan)  # 0 or subnormal: NaN edges, so no jump
     u = p2 * (2.0**-nmant)
     return p2 + u, (p2 + p2) - u
 
 
-def _count(q):
-    """floor(q) clipped to [0, _CAP]; NaN -> 0 (a float, for exact products with d)."""
-    return jnp.where(q >= 0, jnp.minimum(jnp.floor(q), _CAP), 0.0)
+def _below(q, eps):
+    """floor(q - eps) clipped to [0, _CAP] (NaN -> 0), as a float: a count that is never
+    above floor of the exact quotient when |q - exact| <= eps."""
+    f = jnp.floor(q - eps)
+    return jnp.where(f >= 0, jnp.minimum(f, _CAP), 0.0)
 
 
 def _m2(x, prot, p: StepParams):
@@ -109,28 +112,45 @@ def _m2(x, prot, p: StepParams):
 
 
 def _jump(x, prot, p: StepParams, n_left):
-    """Steps ``k`` (float, (B,)) over which nothing happens to either leg and the increments
-    ``d`` ((2, B)): ``x + j d`` for j <= k are the next positions, exactly."""
+    """Steps ``k`` (float, (B,)) over which nothing happens to either leg, and the
+    increments ``d`` ((2, B)): ``x + j d`` for j <= k are the next positions, exactly.
+
+    Every count is a floor or ceil of a float quotient ``q`` lowered by a bound on its error
+    (``eps``: three roundings of at most 2^-p relative each, p the mantissa width), so it never
+    exceeds the exact count: a jump is never too long, at worst one step short.
+    """
     h = jnp.where(prot, p.dxp, p.dxr)
     y1 = x + h
     d = y1 - x
     d2 = (y1 + h) - y1
     lo, hi = _binade(x)
     away = (x > 0) == (d > 0)  # moving away from 0: the binade's upper edge bounds it
-    edge = jnp.sign(x) * jnp.where(away, hi, lo)
+    edge = jnp.where(x > 0, 1.0, -1.0) * jnp.where(away, hi, lo)
     r = 1.0 / d
-    k_bin = jnp.where(d == d2, _count((edge - x) * r), jnp.minimum(_count((edge - x) * r), 1.0))
-    pep = _pep(x, prot, p)
-    thr = jnp.where(prot, p.iaep, pep)  # the test is x >= iaep (prot), x <= pep (retracting)
-    k = jnp.minimum(k_bin, _count((thr - x) * r + 1.0))
+    rel = 2.0 ** (2 - jnp.finfo(x.dtype).nmant)  # 8 * 2^-(nmant + 1) > 3 roundings
+    q = (edge - x) * r
+    # Ties: the increment settles after one step (module docstring), so only then jump more.
+    k = jnp.where(
+        d == d2, _below(q, rel * jnp.abs(q)), jnp.minimum(_below(q, rel * jnp.abs(q)), 1.0)
+    )
+    thr = jnp.where(prot, p.iaep, _pep(x, prot, p))  # x >= iaep (prot), x <= pep (retracting)
+    q = (thr - x) * r
+    k = jnp.minimum(k, _ceil_below(q, rel * jnp.abs(q)))  # steps before the first switch
     k = jnp.minimum(k[0], k[1])
     if p.pattern[0][0] == 1:  # M2: the sender's output flips at x <= iaep and at x < lo2
         lo2 = (1.0 - p.c) * p.iaep
-        t2 = jnp.where(x[0] > p.iaep, _count((p.iaep - x[0]) * r[0] + 1.0),
-                       _count((lo2 - x[0]) * r[0] + 1.0))  # fmt: skip
+        q1 = (p.iaep - x[0]) * r[0]
+        q2 = (lo2 - x[0]) * r[0]
+        t2 = jnp.where(x[0] > p.iaep, _ceil_below(q1, rel * jnp.abs(q1)),
+                       _below(q2, rel * jnp.abs(q2)) + 1.0)  # fmt: skip
         k = jnp.minimum(k, jnp.where(prot[0] | (x[0] < lo2), _CAP, t2))
-    k = jnp.minimum(k, n_left.astype(x.dtype))
-    return k, d, d2, (edge, thr, pep)
+    return jnp.minimum(k, n_left.astype(x.dtype)), d
+
+
+def _ceil_below(q, eps):
+    """ceil(q - eps) clipped to [0, _CAP] (NaN -> 0): never above ceil of the exact q."""
+    f = jnp.ceil(q - eps)
+    return jnp.where(f >= 0, jnp.minimum(f, _CAP), 0.0)
 
 
 def _pep(x, prot, p: StepParams):
@@ -138,21 +158,6 @@ def _pep(x, prot, p: StepParams):
     k = p.pattern[0][0]
     m = prot[0].astype(x.dtype) if k == 0 else _m2(x[0], prot[0], p).astype(x.dtype)
     return jnp.stack([jnp.full_like(x[0], p.ipep), p.ipep + p.alpha[k, 0, 1] * m])
-
-
-def _valid(k, x, prot, d, d2, edge, thr, p: StepParams):
-    """Whether jumping ``k`` steps is exact and eventless: every leg stays in its binade
-    (checked at j = k), has no switch at j = k - 1 (so none before: the tests are monotone),
-    constant increments (k >= 2) and, for M2, the sender's output at j = k - 1 unchanged."""
-    xk = x + k * d
-    xm = x + (k - 1.0) * d
-    inside = jnp.where(d > 0, xk <= edge, xk >= edge)
-    quiet = jnp.where(prot, xm < thr, xm > thr)
-    ok = inside & quiet & ((k < 2.0) | (d == d2))
-    ok = ok[0] & ok[1]
-    if p.pattern[0][0] == 1:
-        ok = ok & (_m2(xm[0], prot[0], p) == _m2(x[0], prot[0], p))
-    return (k == 0.0) | ok
 
 
 def _record(acc: _Acc, onset, peps, active, p: StepParams, n_transient: int) -> _Acc:
@@ -201,8 +206,7 @@ def _materialise(tree, always):
 def _iterate(carry, p: StepParams, n_total: int, n_transient: int):
     """One jump and one real step of every run that is not done."""
     x, prot, acc = carry
-    k, d, d2, (edge, thr, _) = _jump(x, prot, p, n_total - acc.n)
-    k = jnp.where(_valid(k, x, prot, d, d2, edge, thr, p), k, k - 1.0)
+    k, d = _jump(x, prot, p, n_total - acc.n)
     # Materialise the jump once: XLA:CPU would otherwise recompute it inside the fusion of
     # every carried array that depends on it (about 15 of them, 10x the cost).
     x, n = _materialise((x + k * d, acc.n + k.astype(jnp.int32)), acc.n[0] >= -1)

@@ -346,7 +346,12 @@ def compiled_batch(
     key = (n_transient, n_window, ref, unroll, events)
     if key not in _CACHE:
         fn = lambda s, q: run_batch(  # noqa: E731
-            s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll,
+            s,
+            q,
+            n_transient=n_transient,
+            n_window=n_window,
+            ref=ref,
+            unroll=unroll,
             events=events,
         )
         # The event loop is a while_loop: shard_map lets each device stop when its runs do.
@@ -529,6 +534,18 @@ class Bounds:
         return k * self.chunk_size, min((k + 1) * self.chunk_size, self.runs)
 
 
+def balanced_chunk(runs: int, chunk_size: int) -> int:
+    """The smallest chunk that splits ``runs`` into as many chunks as ``chunk_size`` does.
+
+    Every chunk is padded to one static size, so 20,000 runs in chunks of 16,384 would
+    compute 32,768 lanes; two chunks of 10,000 compute the same runs with no padding. A
+    store keeps its own chunk size (its files are numbered by it), so only chunks without
+    one are balanced."""
+    runs, chunk_size = max(int(runs), 1), max(int(chunk_size), 1)
+    n_chunks = -(-runs // chunk_size)
+    return -(-runs // n_chunks)
+
+
 def map_chunks(
     fn, args, *, chunk_size: int, progress=None, store=None, executor=None, collect=True
 ) -> dict[str, np.ndarray] | None:
@@ -537,8 +554,9 @@ def map_chunks(
     args: a ``Rows`` (each chunk's rows built when it starts) or pytrees whose array leaves
     share a leading run axis. fn: a batched function of them (a ``Kernel``, or any callable
     when run locally) returning a NamedTuple of arrays with that run axis. Chunk ``k`` is rows
-    ``[k * chunk_size, (k + 1) * chunk_size)``, padded to a multiple of the local device count
-    (so it shards evenly; every chunk has one shape and ``fn`` compiles once).
+    ``[k * c, (k + 1) * c)`` with ``c = balanced_chunk(runs, chunk_size)`` (as many chunks as
+    ``chunk_size`` gives, as little padding as possible), padded to a multiple of the local
+    device count (so it shards evenly; every chunk has one shape and ``fn`` compiles once).
     ``progress(done_runs, total_runs)`` is called after each chunk.
 
     store: a ``legjax.cube.store.SweepStore``: its chunk size wins, its finished chunks are skipped
@@ -551,6 +569,8 @@ def map_chunks(
     runs = n_rows(args)
     if store is not None:
         chunk_size = store.chunk_size
+    else:
+        chunk_size = balanced_chunk(runs, chunk_size)
     bounds = Bounds(runs, chunk_size)
     ndev = len(jax.local_devices())
     size = -(-min(chunk_size, runs) // ndev) * ndev

@@ -19,8 +19,14 @@ lowered by one, which always passes).
 One iteration of the loop (vectorised over the runs of a batch) jumps every leg of a run over
 the ``k`` steps in which nothing happens to any of them (no switch, no change of the sender's
 mechanism output, every leg inside its binade), then takes one real ``model.step`` (switches,
-onsets, statistics). A leg crosses about 15 binades per half-cycle (-1 to 1), so a Fig. 4B run
-takes about 60 iterations per cycle instead of 400-2200 steps.
+onsets, statistics). A leg crosses about 15 binades per half-cycle (-1 to 1, most of them
+near 0, a few steps each), and the two legs' crossings interleave, so a Fig. 4B run takes
+about 64 iterations per cycle (4 of them switches) instead of 400-2200 steps: 1,650 on
+average and 2,420 at vbar = 1 for 15,000 steps. An iteration costs about 100 vector
+operations and, on XLA:CPU, one pass over the batch per carried array; measured, it costs
+20-35 ns per run against 1-3 ns for a scan step, so on the 2-core CPU this path is no
+faster than the scan (docs/performance.md) and is not the default
+(``simulate.run_batch(events=True)`` selects it).
 
 Applies to pairs with the sender (leg 0, the reference) uncoupled and one M1 or M2 coupling
 0 -> 1 (``applies``). M3's PEP changes at every step of the sender's retraction, so M3 and
@@ -220,10 +226,8 @@ def _iterate(carry, p: StepParams, n_total: int, n_transient: int):
     return x, prot, acc._replace(n=n + active.astype(jnp.int32))
 
 
-def run_pair(state: LegState, p: StepParams, *, n_transient: int, n_window: int):
-    """``simulate.run_one`` for a pair that ``applies``: the same ``RunResult`` fields, from
-    event to event. state: x, prot (2, B); p: leaves (B,) and alpha (K, 2, 2, B)."""
-    x, prot = state.x, state.prot
+def _loop(x, prot, p: StepParams, n_transient: int, n_window: int):
+    """The event loop over one group of runs: x, prot (2, G); p leaves (G,), (K, 2, 2, G)."""
     batch = x.shape[1:]
     zi = jnp.zeros(batch, jnp.int32)
     zf = jnp.zeros(batch, x.dtype)
@@ -241,5 +245,14 @@ def run_pair(state: LegState, p: StepParams, *, n_transient: int, n_window: int)
         c = jax.lax.fori_loop(0, FLUSH, lambda _, c: _iterate(c, p, n_total, n_transient), c)
         return c[0], c[1], _flush(c[2])
 
-    x, prot, acc = jax.lax.while_loop(cond, body, (x, prot, acc))
-    return x, prot, acc
+    return jax.lax.while_loop(cond, body, (x, prot, acc))
+
+
+def run_pair(state: LegState, p: StepParams, *, n_transient: int, n_window: int):
+    """``simulate.run_one`` for a pair that ``applies``: ``(x, prot, _Acc)`` of every run,
+    from event to event. state: x, prot (2, B); p: leaves (B,) and alpha (K, 2, 2, B).
+
+    The loop runs as long as the batch's slowest run needs (the fastest speeds: most cycles).
+    Sorting the runs by speed into 2-5 groups run one after the other (``lax.map``) was
+    tried and made no difference beyond the machine's noise (docs/performance.md)."""
+    return _loop(state.x, state.prot, p, n_transient, n_window)

@@ -276,15 +276,15 @@ def run_batch(
     n_window: int,
     ref: int = 0,
     unroll: int = 1,
-    events: bool = True,
+    events: bool = False,
 ) -> RunResult:
     """``run_one`` over a leading run axis of every array leaf (the one batching boundary of
     the package): the run axis is moved last, so ``run_one`` works on contiguous per-leg rows,
     and moved back in the results. Not jitted: see ``compiled_batch``.
 
-    events: pairs that ``euler_events.applies`` to (M1 or M2 from the reference leg) run
-    from event to event (``run_events``: the same onsets, bit for bit, several times faster);
-    False forces the step-by-step scan."""
+    events: run pairs that ``euler_events.applies`` to (M1 or M2 from the reference leg)
+    from event to event (``run_events``: the same results, bit for bit). Off by default: on
+    the 2-core CPU it is no faster than the scan (docs/performance.md)."""
     last = lambda a: None if a is None else jnp.moveaxis(a, 0, -1)  # noqa: E731
     state = LegState(last(state.x), last(state.prot), last(state.t))
     p = dataclasses.replace(p, alpha=last(p.alpha))
@@ -338,11 +338,11 @@ def sharded_jit(fn, *, independent: bool = False):
 
 
 def compiled_batch(
-    n_transient: int, n_window: int, ref: int = 0, unroll: int = 1, events: bool = True
+    n_transient: int, n_window: int, ref: int = 0, unroll: int = 1, events: bool = False
 ):
     """A jitted ``run_batch`` for the given static settings, sharded over all local devices
-    along the run axis (a no-op on one device; each device runs its own event loop, see
-    ``sharded_jit``). Cached per setting."""
+    along the run axis (a no-op on one device). ``events``: ``run_batch``'s event-to-event
+    path (each device then runs its own event loop, ``sharded_jit``). Cached per setting."""
     key = (n_transient, n_window, ref, unroll, events)
     if key not in _CACHE:
         fn = lambda s, q: run_batch(  # noqa: E731

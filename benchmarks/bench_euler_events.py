@@ -1,0 +1,151 @@
+"""By-hand benchmark of the Euler pair engine on the Fig. 4B protocol against the C reference
+(``shared/bench/ref.c``, workload a), all in this one script. Not run in CI.
+
+Fig. 4B protocol: M1, alpha1 = -0.6, 50 vbar in [0.1, 1] x 200 ICs x 2 starts = 20,000 runs,
+5,000 transient + 10,000 window steps of dt = 0.01, float64, with the phase statistics. Rows:
+
+- the scan as before this change: every chunk padded to ``run.chunk_size`` (20,000 runs in
+  chunks of 16,384 computed 32,768 lanes);
+- the scan with balanced chunks (``simulate.balanced_chunk``: 2 x 10,000), unroll 1 and 4;
+- the event-to-event path (``legjax.engine.euler_events``), balanced chunks;
+- ``ref a -t N -r R`` (N usable cores), built with ``shared/bench/README.md``'s line; its
+  workload has the retraction starts only (10,000 runs), so compare leg-steps/s.
+
+Every legjax row is the best of ``--repeats`` calls after a compiling one; the rows are
+interleaved repeat by repeat, so a change of the machine's load hits them alike. The event
+path's results are compared with the scan's, field by field (they must be identical).
+
+Usage::
+
+    python benchmarks/bench_euler_events.py              # a few minutes on 2 cores
+    python benchmarks/bench_euler_events.py --quick      # 10 vbar x 40 ICs, C on 1/25
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+import legjax
+from legjax.engine import simulate
+
+legjax.use_cpu_devices()
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
+from bench_euler import FULL_GRID, QUICK_GRID, make_config  # noqa: E402
+from bench_shortcut import reference_source  # noqa: E402
+
+TARGET = 1.8e9  # issue 16 item 4: leg-steps/s in float64, and >= 1/3 of the C reference
+
+
+def c_reference(threads: int, repeats: int, n_runs: int | None) -> tuple[float, str]:
+    """Best leg-steps/s of ``ref a`` over ``repeats`` runs (NaN if it cannot be built)."""
+    src, cc = reference_source(), shutil.which("gcc")
+    if src is None or cc is None:
+        return float("nan"), "ref.c or gcc not found"
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "ref")
+        build = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", str(src), "-o",
+                 exe, "-lm"]  # fmt: skip
+        if subprocess.run(build, capture_output=True, check=False).returncode != 0:
+            return float("nan"), "build failed"
+        cmd = [exe, "a", "-t", str(threads), "-r", str(repeats)]
+        cmd += ["-n", str(n_runs)] if n_runs else []
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    rates = [float(v) for v in re.findall(r"leg_steps_per_s=([0-9.e+]+)", out)]
+    return (max(rates) if rates else float("nan")), out.strip().splitlines()[-1]
+
+
+def padded_call(fn, args, chunk: int):
+    """The engine before balanced chunks: every chunk padded to ``chunk`` rows."""
+    n = simulate.n_rows(args)
+    parts = [
+        simulate.run_chunk(fn, args, lo, min(lo + chunk, n), chunk) for lo in range(0, n, chunk)
+    ]
+    return {f: np.concatenate([p[f] for p in parts]) for f in parts[0]}
+
+
+def cases(cfg, args):
+    """The legjax rows: name -> a call over the whole grid."""
+    nt, nw, chunk = cfg.n_transient, cfg.n_window, cfg.chunk_size
+
+    def kern(unroll: int, events: bool):
+        return simulate.Kernel("legjax.engine.simulate", "compiled_batch",
+                               (nt, nw, 0, unroll, events))  # fmt: skip
+
+    def balanced(unroll: int, events: bool):
+        return lambda: simulate.map_chunks(kern(unroll, events), args, chunk_size=chunk)
+
+    return {
+        f"scan, chunks padded to {chunk:,} (before)": lambda: padded_call(kern(1, False), args,
+                                                                          chunk),
+        "scan, balanced chunks": balanced(1, False),
+        "scan, balanced, unroll 4": balanced(4, False),
+        "event to event, balanced": balanced(1, True),
+    }  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = common.parse_args(argv, __doc__, quick_help="10 vbar x 40 ICs", repeats=3,
+                             markdown=False)  # fmt: skip
+    grid = QUICK_GRID if args.quick else FULL_GRID
+    cfg = make_config(grid, mechanism=1, alpha=-0.6, dtype="float64")
+    threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
+    t_start = time.perf_counter()
+    print("# Euler pair engine on the Fig. 4B protocol against the C reference\n")
+    print(common.host_note())
+    state, params, _ = simulate.pair_grid(cfg)
+    runs = state.x.shape[0]
+    leg_steps = 2 * runs * (cfg.n_transient + cfg.n_window)
+    calls = cases(cfg, (state, params))
+    first, best, outs = {}, dict.fromkeys(calls, float("inf")), {}
+    for name, call in calls.items():
+        print(f"  compiling: {name} ...", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        outs[name] = call()
+        first[name] = time.perf_counter() - t0
+    for rep in range(args.repeats):
+        print(f"  repeat {rep + 1} of {args.repeats} ...", file=sys.stderr, flush=True)
+        for name, call in calls.items():
+            t0 = time.perf_counter()
+            call()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    print(f"  C reference, {threads} threads ...", file=sys.stderr, flush=True)
+    c_rate, c_line = c_reference(threads, 3, None if not args.quick else 400)
+    before = best[next(iter(calls))]
+    rows = [
+        [name, f"{best[name]:.3f}", f"{first[name]:.2f}", f"{leg_steps / best[name]:.3g}",
+         f"{before / best[name]:.2f}x", f"{leg_steps / best[name] / c_rate:.2f}"]
+        for name in calls
+    ]  # fmt: skip
+    rows.append([f"C reference ref.c a, {threads} threads (best of 3)", "-", "-",
+                 f"{c_rate:.3g}", "-", "1.00"])  # fmt: skip
+    scan, ev = outs["scan, balanced chunks"], outs["event to event, balanced"]
+    same = all(np.array_equal(scan[f], ev[f], equal_nan=True) for f in scan)
+    before_same = all(
+        np.array_equal(outs[next(iter(calls))][f], scan[f], equal_nan=True) for f in scan
+    )
+    note = (
+        f"Grid {grid[0]} vbar x {grid[1]} ICs x 2 starts = {runs:,} runs, "
+        f"{cfg.n_transient + cfg.n_window:,} steps, {leg_steps:.3g} leg-steps, float64, "
+        f"chunk {cfg.chunk_size:,}. Best of {args.repeats} after the first (compiling) call, "
+        f"rows interleaved. Target: {TARGET:.2g} leg-steps/s and >= 1/3 of C. "
+        f"Results: event path == scan in every field: {same}; balanced == padded: "
+        f"{before_same}. C: `{c_line}`"
+    )
+    header = ["engine", "wall [s]", "first call [s]", "leg-steps/s", "vs before", "vs C"]
+    print(common.render("Fig. 4B protocol (M1, alpha1 = -0.6)", header, rows, note))
+    print(f"Total benchmark time: {time.perf_counter() - t_start:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

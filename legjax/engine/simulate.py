@@ -236,7 +236,11 @@ def run_one(
         chat = onset & can_chatter & (peps > aeps)
         hist = (hist << _u64(1)) | s.prot.astype(jnp.uint64)
         hist = hist | (chat.astype(jnp.uint64) << _u64(_CHAT))
-        return (s.x, s.t, hist), None
+        # The move again (the step's own addition, bit for bit), but from the new word: the
+        # word's fusion then runs first and x's after it, each reading only its own old
+        # buffer, so XLA updates both in place instead of copying both every step (1.25x).
+        x = x + jnp.where((hist & _u64(1)) == 1, p.dxp, p.dxr)
+        return (x, s.t, hist), None
 
     def run_block(carry, nbits: int):
         x, t, prot, acc, base = carry

@@ -8,8 +8,9 @@ Fig. 4B protocol: M1, alpha1 = -0.6, 50 vbar in [0.1, 1] x 200 ICs x 2 starts = 
   chunks of 16,384 computed 32,768 lanes);
 - the scan with balanced chunks (``simulate.balanced_chunk``: 2 x 10,000), unroll 1 and 4;
 - the event-to-event path (``legjax.engine.euler_events``), balanced chunks;
-- ``ref a -t N -r R`` (N usable cores), built with ``shared/bench/README.md``'s line; its
-  workload has the retraction starts only (10,000 runs), so compare leg-steps/s.
+- ``ref a -t N -r 1`` (N usable cores) once per round of repeats, best kept, built with
+  ``shared/bench/README.md``'s line; its workload has the retraction starts only (10,000
+  runs), so compare leg-steps/s.
 
 Every legjax row is the best of ``--repeats`` calls after a compiling one; the rows are
 interleaved repeat by repeat, so a change of the machine's load hits them alike. The event
@@ -47,22 +48,25 @@ from bench_shortcut import reference_source  # noqa: E402
 TARGET = 1.8e9  # issue 16 item 4: leg-steps/s in float64, and >= 1/3 of the C reference
 
 
-def c_reference(threads: int, repeats: int, n_runs: int | None) -> tuple[float, str]:
-    """Best leg-steps/s of ``ref a`` over ``repeats`` runs (NaN if it cannot be built)."""
+def build_reference(tmp: str) -> str | None:
+    """``ref.c`` compiled into ``tmp`` with the README's line; None if that is impossible."""
     src, cc = reference_source(), shutil.which("gcc")
     if src is None or cc is None:
-        return float("nan"), "ref.c or gcc not found"
-    with tempfile.TemporaryDirectory() as tmp:
-        exe = os.path.join(tmp, "ref")
-        build = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", str(src), "-o",
-                 exe, "-lm"]  # fmt: skip
-        if subprocess.run(build, capture_output=True, check=False).returncode != 0:
-            return float("nan"), "build failed"
-        cmd = [exe, "a", "-t", str(threads), "-r", str(repeats)]
-        cmd += ["-n", str(n_runs)] if n_runs else []
-        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    rates = [float(v) for v in re.findall(r"leg_steps_per_s=([0-9.e+]+)", out)]
-    return (max(rates) if rates else float("nan")), out.strip().splitlines()[-1]
+        return None
+    exe = os.path.join(tmp, "ref")
+    build = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", str(src), "-o", exe,
+             "-lm"]  # fmt: skip
+    return exe if subprocess.run(build, capture_output=True, check=False).returncode == 0 else None
+
+
+def c_reference(exe: str | None, threads: int, n_runs: int | None) -> tuple[float, str]:
+    """leg-steps/s of one ``ref a`` run (NaN without a built reference) and its line."""
+    if exe is None:
+        return float("nan"), "ref.c, gcc or the build missing"
+    cmd = [exe, "a", "-t", str(threads), "-r", "1"] + (["-n", str(n_runs)] if n_runs else [])
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    m = re.search(r"leg_steps_per_s=([0-9.e+]+)", out)
+    return (float(m.group(1)) if m else float("nan")), out.strip().splitlines()[-1]
 
 
 def padded_call(fn, args, chunk: int):
@@ -113,21 +117,25 @@ def main(argv: Sequence[str] | None = None) -> None:
         t0 = time.perf_counter()
         outs[name] = call()
         first[name] = time.perf_counter() - t0
-    for rep in range(args.repeats):
-        print(f"  repeat {rep + 1} of {args.repeats} ...", file=sys.stderr, flush=True)
-        for name, call in calls.items():
-            t0 = time.perf_counter()
-            call()
-            best[name] = min(best[name], time.perf_counter() - t0)
-    print(f"  C reference, {threads} threads ...", file=sys.stderr, flush=True)
-    c_rate, c_line = c_reference(threads, 3, None if not args.quick else 400)
+    c_rate, c_line = float("nan"), ""
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = build_reference(tmp)
+        for rep in range(args.repeats):
+            print(f"  repeat {rep + 1} of {args.repeats} ...", file=sys.stderr, flush=True)
+            for name, call in calls.items():
+                t0 = time.perf_counter()
+                call()
+                best[name] = min(best[name], time.perf_counter() - t0)
+            rate, line = c_reference(exe, threads, 400 if args.quick else None)
+            if not rate <= c_rate:  # the best C run (NaN-safe)
+                c_rate, c_line = rate, line
     before = best[next(iter(calls))]
     rows = [
         [name, f"{best[name]:.3f}", f"{first[name]:.2f}", f"{leg_steps / best[name]:.3g}",
          f"{before / best[name]:.2f}x", f"{leg_steps / best[name] / c_rate:.2f}"]
         for name in calls
     ]  # fmt: skip
-    rows.append([f"C reference ref.c a, {threads} threads (best of 3)", "-", "-",
+    rows.append([f"C reference ref.c a, {threads} threads", "-", "-",
                  f"{c_rate:.3g}", "-", "1.00"])  # fmt: skip
     scan, ev = outs["scan, balanced chunks"], outs["event to event, balanced"]
     same = all(np.array_equal(scan[f], ev[f], equal_nan=True) for f in scan)
@@ -138,7 +146,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"Grid {grid[0]} vbar x {grid[1]} ICs x 2 starts = {runs:,} runs, "
         f"{cfg.n_transient + cfg.n_window:,} steps, {leg_steps:.3g} leg-steps, float64, "
         f"chunk {cfg.chunk_size:,}. Best of {args.repeats} after the first (compiling) call, "
-        f"rows interleaved. Target: {TARGET:.2g} leg-steps/s and >= 1/3 of C. "
+        "rows interleaved, one C run (best kept) after each round. "
+        f"Target: {TARGET:.2g} leg-steps/s and >= 1/3 of C. "
         f"Results: event path == scan in every field: {same}; balanced == padded: "
         f"{before_same}. C: `{c_line}`"
     )

@@ -121,6 +121,12 @@ def _thresholds(state: LegState, p: StepParams, base: float, aep: bool) -> jax.A
         if key not in cache:
             cache[key] = mechanism_output(k, state, p, j, i)
         out[i] = out[i] + p.alpha[k, j, i] * cache[key]
+    receivers = {i for k, _, i in p.pattern if (k == M4) == aep}
+    if len(receivers) == 1:  # a pair: select the one row instead of stacking rows, which
+        # XLA:CPU materialises in a pass of its own every step (1.1x on Fig. 4B)
+        (i,) = receivers
+        rows = jax.lax.broadcasted_iota(jnp.int32, state.x.shape, 0)
+        return jnp.where(rows == i, out[i], jnp.asarray(base, state.x.dtype))
     return jnp.stack(out)
 
 

@@ -4,10 +4,12 @@
 Fig. 4B protocol: M1, alpha1 = -0.6, 50 vbar in [0.1, 1] x 200 ICs x 2 starts = 20,000 runs,
 5,000 transient + 10,000 window steps of dt = 0.01, float64, with the phase statistics. Rows:
 
-- the scan as before this change: every chunk padded to ``run.chunk_size`` (20,000 runs in
-  chunks of 16,384 computed 32,768 lanes);
-- the scan with balanced chunks (``simulate.balanced_chunk``: 2 x 10,000), unroll 1 and 4;
-- the event-to-event path (``legjax.engine.euler_events``), balanced chunks;
+- the engine before this change (``BASE_REV``'s ``simulate.py`` and ``model.py``, loaded from
+  git into this process): every chunk padded to ``run.chunk_size`` (20,000 runs in chunks of
+  16,384 computed 32,768 lanes), x and the history word copied every step;
+- the scan now (balanced chunks, ``simulate.balanced_chunk``: 2 x 10,000; updates in place),
+  unroll 1 and 4;
+- the event-to-event path (``legjax.engine.euler_events``);
 - ``ref a -t N -r 1`` (N usable cores) once per round of repeats, best kept, built with
   ``shared/bench/README.md``'s line; its workload has the retraction starts only (10,000
   runs), so compare leg-steps/s.
@@ -32,6 +34,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -45,6 +48,8 @@ import common  # noqa: E402
 from bench_euler import FULL_GRID, QUICK_GRID, make_config  # noqa: E402
 from bench_shortcut import reference_source  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
+BASE_REV = "799b5e1"  # main before this change
 TARGET = 1.8e9  # issue 16 item 4: leg-steps/s in float64, and >= 1/3 of the C reference
 
 
@@ -69,33 +74,47 @@ def c_reference(exe: str | None, threads: int, n_runs: int | None) -> tuple[floa
     return (float(m.group(1)) if m else float("nan")), out.strip().splitlines()[-1]
 
 
-def padded_call(fn, args, chunk: int):
-    """The engine before balanced chunks: every chunk padded to ``chunk`` rows."""
-    n = simulate.n_rows(args)
-    parts = [
-        simulate.run_chunk(fn, args, lo, min(lo + chunk, n), chunk) for lo in range(0, n, chunk)
-    ]
-    return {f: np.concatenate([p[f] for p in parts]) for f in parts[0]}
+def base_engine(rev: str):
+    """``legjax/engine/simulate.py`` and ``model.py`` as of git ``rev``, imported as modules of
+    their own (None if git or the revision is missing), so that the engine before this change
+    runs in this same process."""
+    import importlib.util
+
+    mods = {}
+    for name in ("model", "simulate"):
+        try:
+            src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:legjax/engine/{name}.py"],
+                                 capture_output=True, text=True, check=True).stdout  # fmt: skip
+        except (OSError, subprocess.CalledProcessError):
+            return None
+        src = src.replace("from legjax.engine.model import", "from euler_base_model import")
+        path = Path(tempfile.mkdtemp()) / f"euler_base_{name}.py"
+        path.write_text(src)
+        spec = importlib.util.spec_from_file_location(f"euler_base_{name}", path)
+        mods[name] = importlib.util.module_from_spec(spec)
+        sys.modules[f"euler_base_{name}"] = mods[name]
+        spec.loader.exec_module(mods[name])
+    return mods["simulate"]
 
 
 def cases(cfg, args):
     """The legjax rows: name -> a call over the whole grid."""
     nt, nw, chunk = cfg.n_transient, cfg.n_window, cfg.chunk_size
 
-    def kern(unroll: int, events: bool):
-        return simulate.Kernel("legjax.engine.simulate", "compiled_batch",
-                               (nt, nw, 0, unroll, events))  # fmt: skip
-
     def balanced(unroll: int, events: bool):
-        return lambda: simulate.map_chunks(kern(unroll, events), args, chunk_size=chunk)
+        fn = simulate.Kernel("legjax.engine.simulate", "compiled_batch",
+                             (nt, nw, 0, unroll, events))  # fmt: skip
+        return lambda: simulate.map_chunks(fn, args, chunk_size=chunk)
 
-    return {
-        f"scan, chunks padded to {chunk:,} (before)": lambda: padded_call(kern(1, False), args,
-                                                                          chunk),
-        "scan, balanced chunks": balanced(1, False),
-        "scan, balanced, unroll 4": balanced(4, False),
-        "event to event, balanced": balanced(1, True),
-    }  # fmt: skip
+    out = {}
+    base = base_engine(BASE_REV)
+    if base is not None:  # its map_chunks pads every chunk to ``chunk`` rows
+        fn = base.compiled_batch(nt, nw, 0)
+        out[f"scan before ({BASE_REV})"] = lambda: base.map_chunks(fn, args, chunk_size=chunk)
+    out["scan now"] = balanced(1, False)
+    out["scan now, unroll 4"] = balanced(4, False)
+    out["event to event"] = balanced(1, True)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -137,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ]  # fmt: skip
     rows.append([f"C reference ref.c a, {threads} threads", "-", "-",
                  f"{c_rate:.3g}", "-", "1.00"])  # fmt: skip
-    scan, ev = outs["scan, balanced chunks"], outs["event to event, balanced"]
+    scan, ev = outs["scan now"], outs["event to event"]
     same = all(np.array_equal(scan[f], ev[f], equal_nan=True) for f in scan)
     before_same = all(
         np.array_equal(outs[next(iter(calls))][f], scan[f], equal_nan=True) for f in scan
@@ -148,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"chunk {cfg.chunk_size:,}. Best of {args.repeats} after the first (compiling) call, "
         "rows interleaved, one C run (best kept) after each round. "
         f"Target: {TARGET:.2g} leg-steps/s and >= 1/3 of C. "
-        f"Results: event path == scan in every field: {same}; balanced == padded: "
+        f"Results: event path == scan now in every field: {same}; scan now == before: "
         f"{before_same}. C: `{c_line}`"
     )
     header = ["engine", "wall [s]", "first call [s]", "leg-steps/s", "vs before", "vs C"]

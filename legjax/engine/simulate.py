@@ -237,8 +237,8 @@ def run_one(
         hist = (hist << _u64(1)) | s.prot.astype(jnp.uint64)
         hist = hist | (chat.astype(jnp.uint64) << _u64(_CHAT))
         # The move again (the step's own addition, bit for bit), but from the new word: the
-        # word's fusion then runs first and x's after it, each reading only its own old
-        # buffer, so XLA updates both in place instead of copying both every step (1.25x).
+        # word's fusion then runs first and x's after it, x's reading no old word, so XLA
+        # updates x in place instead of copying x and the word every step (1.25x).
         x = x + jnp.where((hist & _u64(1)) == 1, p.dxp, p.dxr)
         return (x, s.t, hist), None
 

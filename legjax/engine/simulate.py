@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from legjax.engine import euler_events
 from legjax.engine.backend import float64
 from legjax.engine.model import (
     LegState,
@@ -235,7 +236,11 @@ def run_one(
         chat = onset & can_chatter & (peps > aeps)
         hist = (hist << _u64(1)) | s.prot.astype(jnp.uint64)
         hist = hist | (chat.astype(jnp.uint64) << _u64(_CHAT))
-        return (s.x, s.t, hist), None
+        # The move again (the step's own addition, bit for bit), but from the new word: the
+        # word's fusion then runs first and x's after it, x's reading no old word, so XLA
+        # updates x in place instead of copying x and the word every step (1.25x).
+        x = x + jnp.where((hist & _u64(1)) == 1, p.dxp, p.dxr)
+        return (x, s.t, hist), None
 
     def run_block(carry, nbits: int):
         x, t, prot, acc, base = carry
@@ -275,15 +280,37 @@ def run_batch(
     n_window: int,
     ref: int = 0,
     unroll: int = 1,
+    events: bool = False,
 ) -> RunResult:
     """``run_one`` over a leading run axis of every array leaf (the one batching boundary of
     the package): the run axis is moved last, so ``run_one`` works on contiguous per-leg rows,
-    and moved back in the results. Not jitted: see ``compiled_batch``."""
+    and moved back in the results. Not jitted: see ``compiled_batch``.
+
+    events: run pairs that ``euler_events.applies`` to (M1 or M2 from the reference leg)
+    from event to event (``run_events``: the same results, bit for bit). Off by default: on
+    the 2-core CPU it is no faster than the scan (docs/performance.md)."""
     last = lambda a: None if a is None else jnp.moveaxis(a, 0, -1)  # noqa: E731
     state = LegState(last(state.x), last(state.prot), last(state.t))
     p = dataclasses.replace(p, alpha=last(p.alpha))
-    res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll)
+    if events and euler_events.applies(state, p, ref):
+        res = run_events(state, p, n_transient=n_transient, n_window=n_window)
+    else:
+        res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref,
+                      unroll=unroll)  # fmt: skip
     return jax.tree_util.tree_map(last, res)
+
+
+def run_events(state: LegState, p: StepParams, *, n_transient: int, n_window: int) -> RunResult:
+    """``run_one`` from event to event (``legjax.engine.euler_events``: the same trajectory,
+    bit for bit), for a batch that ``euler_events.applies`` to; state (2, *B)."""
+    x, prot, acc = euler_events.run_pair(state, p, n_transient=n_transient, n_window=n_window)
+    phase, resultant = circular_summary(acc.s_cos, acc.s_sin, acc.cycles)
+    return RunResult(
+        phase=phase[None], resultant=resultant[None], cycles=acc.cycles[None],
+        undefined=acc.undefined[None], onsets=acc.onsets,
+        last_onset=jnp.where(acc.last >= 0, acc.last + n_transient, -1), chatter=acc.chatter,
+        overflow=jnp.zeros_like(acc.chatter), x=x, prot=prot,
+    )  # fmt: skip
 
 
 _CACHE: dict = {}
@@ -314,15 +341,25 @@ def sharded_jit(fn, *, independent: bool = False):
     return jax.jit(fn, in_shardings=shard, out_shardings=shard)
 
 
-def compiled_batch(n_transient: int, n_window: int, ref: int = 0, unroll: int = 1):
+def compiled_batch(
+    n_transient: int, n_window: int, ref: int = 0, unroll: int = 1, events: bool = False
+):
     """A jitted ``run_batch`` for the given static settings, sharded over all local devices
-    along the run axis (a no-op on one device). Cached per setting."""
-    key = (n_transient, n_window, ref, unroll)
+    along the run axis (a no-op on one device). ``events``: ``run_batch``'s event-to-event
+    path (each device then runs its own event loop, ``sharded_jit``). Cached per setting."""
+    key = (n_transient, n_window, ref, unroll, events)
     if key not in _CACHE:
         fn = lambda s, q: run_batch(  # noqa: E731
-            s, q, n_transient=n_transient, n_window=n_window, ref=ref, unroll=unroll
+            s,
+            q,
+            n_transient=n_transient,
+            n_window=n_window,
+            ref=ref,
+            unroll=unroll,
+            events=events,
         )
-        _CACHE[key] = sharded_jit(fn)
+        # The event loop is a while_loop: shard_map lets each device stop when its runs do.
+        _CACHE[key] = sharded_jit(fn, independent=events)
     return _CACHE[key]
 
 
@@ -501,6 +538,18 @@ class Bounds:
         return k * self.chunk_size, min((k + 1) * self.chunk_size, self.runs)
 
 
+def balanced_chunk(runs: int, chunk_size: int) -> int:
+    """The smallest chunk that splits ``runs`` into as many chunks as ``chunk_size`` does.
+
+    Every chunk is padded to one static size, so 20,000 runs in chunks of 16,384 would
+    compute 32,768 lanes; two chunks of 10,000 compute the same runs with no padding. A
+    store keeps its own chunk size (its files are numbered by it), so only chunks without
+    one are balanced."""
+    runs, chunk_size = max(int(runs), 1), max(int(chunk_size), 1)
+    n_chunks = -(-runs // chunk_size)
+    return -(-runs // n_chunks)
+
+
 def map_chunks(
     fn, args, *, chunk_size: int, progress=None, store=None, executor=None, collect=True
 ) -> dict[str, np.ndarray] | None:
@@ -509,8 +558,9 @@ def map_chunks(
     args: a ``Rows`` (each chunk's rows built when it starts) or pytrees whose array leaves
     share a leading run axis. fn: a batched function of them (a ``Kernel``, or any callable
     when run locally) returning a NamedTuple of arrays with that run axis. Chunk ``k`` is rows
-    ``[k * chunk_size, (k + 1) * chunk_size)``, padded to a multiple of the local device count
-    (so it shards evenly; every chunk has one shape and ``fn`` compiles once).
+    ``[k * c, (k + 1) * c)`` with ``c = balanced_chunk(runs, chunk_size)`` (as many chunks as
+    ``chunk_size`` gives, as little padding as possible), padded to a multiple of the local
+    device count (so it shards evenly; every chunk has one shape and ``fn`` compiles once).
     ``progress(done_runs, total_runs)`` is called after each chunk.
 
     store: a ``legjax.cube.store.SweepStore``: its chunk size wins, its finished chunks are skipped
@@ -523,6 +573,8 @@ def map_chunks(
     runs = n_rows(args)
     if store is not None:
         chunk_size = store.chunk_size
+    else:
+        chunk_size = balanced_chunk(runs, chunk_size)
     bounds = Bounds(runs, chunk_size)
     ndev = len(jax.local_devices())
     size = -(-min(chunk_size, runs) // ndev) * ndev

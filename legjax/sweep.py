@@ -42,7 +42,7 @@ def run_results(cfg: Config, progress=None, **kw):
     ref = 0 if cfg.network is None else cfg.network.ref
     results = simulate.run_rows(
         grid, n_transient=cfg.n_transient, n_window=cfg.n_window, chunk_size=cfg.chunk_size,
-        ref=ref, progress=progress, **kw,
+        ref=ref, progress=progress, events=simulate.events_pay(cfg), **kw,
     )  # fmt: skip
     return results, shape, attrs
 

@@ -287,8 +287,9 @@ def run_batch(
     and moved back in the results. Not jitted: see ``compiled_batch``.
 
     events: run pairs that ``euler_events.applies`` to (M1 or M2 from the reference leg)
-    from event to event (``run_events``: the same results, bit for bit). Off by default: on
-    the 2-core CPU it is no faster than the scan (docs/performance.md)."""
+    from event to event (``run_events``: the same results, bit for bit). Its cost grows with
+    the number of cycles, the scan's with the number of steps, so it pays only at small dt
+    (``events_pay``, which sweeps use to choose; docs/performance.md)."""
     last = lambda a: None if a is None else jnp.moveaxis(a, 0, -1)  # noqa: E731
     state = LegState(last(state.x), last(state.prot), last(state.t))
     p = dataclasses.replace(p, alpha=last(p.alpha))
@@ -298,6 +299,25 @@ def run_batch(
         res = run_one(state, p, n_transient=n_transient, n_window=n_window, ref=ref,
                       unroll=unroll)  # fmt: skip
     return jax.tree_util.tree_map(last, res)
+
+
+# Event-to-event Euler pays above this mean number of steps per sender cycle. Measured
+# (M1 pairs, 2,000 runs, vbar in [0.1, 1], 2 loaded cores, scan / events wall): 0.62x at
+# dt 0.01 (about 1,100 steps per cycle), 0.95x at 0.005 (2,200), 1.15x at 0.004 (2,800),
+# 2.1x at 0.002 and 3.9x at 0.001 (11,000).
+EVENTS_MIN_CYCLE_STEPS = 3000
+
+
+def events_pay(cfg) -> bool:
+    """Whether a pair sweep's Euler runs go from event to event (``run_batch(events=True)``,
+    the same results bit for bit): the mean over ``cfg.vbar`` of the steps per uncoupled
+    sender cycle, ``D / (v_p dt) (1 + 1 / vbar)``, is at least ``EVENTS_MIN_CYCLE_STEPS``.
+    Pairs the event path does not apply to (M3, timers) keep the scan either way."""
+    if cfg.network is not None:
+        return False
+    d = abs(cfg.iaep - cfg.ipep)
+    steps = d / (cfg.vp * cfg.dt) * (1.0 + np.mean(1.0 / np.asarray(cfg.vbar, float)))
+    return bool(steps >= EVENTS_MIN_CYCLE_STEPS)
 
 
 def run_events(state: LegState, p: StepParams, *, n_transient: int, n_window: int) -> RunResult:
@@ -636,11 +656,14 @@ def run_rows(
     chunk_size: int,
     ref: int = 0,
     progress=None,
+    events: bool = False,
     **kw,
 ) -> dict[str, np.ndarray] | None:
     """``run_chunks`` over the runs of ``grid`` (``pair_rows`` / ``network_rows``), each
-    chunk's inputs built when it starts (``kw``: ``map_chunks``' store, executor, collect)."""
-    fn = Kernel("legjax.engine.simulate", "compiled_batch", (n_transient, n_window, ref))
+    chunk's inputs built when it starts (``kw``: ``map_chunks``' store, executor, collect;
+    ``events``: ``run_batch``'s)."""
+    fn = Kernel("legjax.engine.simulate", "compiled_batch",
+                (n_transient, n_window, ref, 1, events))  # fmt: skip
     return map_chunks(fn, grid, chunk_size=chunk_size, progress=progress, **kw)
 
 

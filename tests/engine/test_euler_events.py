@@ -125,3 +125,28 @@ def test_applies_only_to_pairs_it_is_exact_for(pattern, legs, ref, ok):
     p = StepParams(dxp=np.zeros(1), dxr=np.zeros(1), alpha=np.zeros((3, legs, legs, 1)),
                    pattern=pattern)  # fmt: skip
     assert euler_events.applies(state, p, ref) is ok
+
+
+def test_small_dt_sweeps_go_from_event_to_event_with_the_scans_results(monkeypatch):
+    """Bug class: the sweep's choice of path. At dt 0.002 (about 2,900 steps per sender cycle
+    at the speeds below, where the event path measured 2x the scan) a pair sweep must take
+    the event path, at the paper's dt 0.01 (about 870 steps) the scan; either way its cube
+    is the scan's, run by run (expected values: ``simulate.run_chunks``, the step-by-step
+    scan). ``run_pair`` is wrapped to see which path was traced; the window is unusual so
+    that no kernel compiled by another test is reused."""
+    from legjax import sweep
+
+    seen = []
+    real = euler_events.run_pair
+    monkeypatch.setattr(euler_events, "run_pair", lambda *a, **k: seen.append(1) or real(*a, **k))
+    for dt, chosen in ((0.002, True), (0.01, False)):
+        cfg = small_cfg(integrate={"dt": dt, "transient": 10.0, "window": 23.7})
+        assert simulate.events_pay(cfg) is chosen
+        seen.clear()
+        got, _, _ = sweep.run_results(cfg)
+        assert bool(seen) is chosen, dt
+        state, params, _ = simulate.pair_grid(cfg)
+        want = simulate.run_chunks(state, params, n_transient=cfg.n_transient,
+                                   n_window=cfg.n_window, chunk_size=cfg.chunk_size)  # fmt: skip
+        for name in want:
+            np.testing.assert_array_equal(got[name], want[name], err_msg=f"{dt}: {name}")

@@ -31,6 +31,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from legjax.theory import jump
 from legjax.theory.cycle import (
     _SAFETY,
     EXACT_BUDGET,
@@ -47,6 +48,9 @@ from legjax.theory.cycle import (
     one_cycle,
 )
 
+# skip the cycles of a guarded probe that provably repeat one path (``jump``); False: run
+# every cycle (the reference path of benchmarks/bench_chart.py and the tests)
+JUMP = True
 STARTS = ("retraction", "protraction")
 MICRO = 1e-12  # float pieces narrower than this are rounding artefacts (see _walk)
 TOL = 1e-12  # float tolerance of "equal" states and of convergence in the limit
@@ -370,7 +374,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
             return d == 0
         return _may_be_zero(d) and new[1] == states[-1][1] and chain.state(k) == chain.state(k - 1)
 
-    for k in range(n):
+    run, next_try, k = 0, jump.RUN, 0
+    while k < n:
         n0 = orc.n0 = len(orc.trace)
         if chain is not None:
             orc.exact_form = chain.form(k, states[-1][1])
@@ -381,6 +386,7 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         new = (out.x, out.prot)
         if chain is not None:
             chain.keys.append((states[-1][1], tuple(orc.trace[n0:])))
+            run = run + 1 if len(chain.keys) > 1 and chain.keys[-1] == chain.keys[-2] else 1
             if max(out.x.a.e, out.x.b.e) > _REANCHOR:
                 new = (chain.step(k, states[-1][0]), out.prot)
         delta = _delta(new, states[-1], orc.lo, orc.hi)
@@ -399,6 +405,11 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
                 break
         prev_delta = delta
         states.append(new)
+        k += 1
+        if JUMP and chain is not None and detect and run >= jump.RUN and k >= next_try:
+            m = _skip(chain, orc, states, seqs, onsets_hist, times, out, run, n - 1 - k)
+            k += m
+            next_try = k + (1 if m else jump.RUN)  # a failed try waits a few cycles
     if not detect and status == "none":
         status, n_it = "finite" if n == 0 else "none", n
     if chain is not None:
@@ -424,6 +435,51 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
     if chain is not None:
         pc = dataclasses.replace(pc, exact=chain.values(len(seqs), first is not None))
     return pc, orc.hi_form
+
+
+def _skip(
+    chain: _Chain, orc: Oracle, states, seqs, onsets_hist, times, out, run: int, m_max: int
+) -> int:
+    """Skip the next cycles of a guarded probe where ``jump.skippable`` proves that they
+    repeat the last cycle's decision path at the probe point and pass every status test;
+    append what running them would have. Returns the number skipped (0: none proved).
+
+    States come from the exact cycle map rounded (as re-anchoring computes them); labels,
+    onset counts and signs are the path's, so the ordinals and prefixes of later forms stay
+    those of the iteration. The piece's ends move as the roots of the skipped comparisons
+    move them: on one path the root of each comparison is monotone in the cycle (within each
+    parity for s < 0; ``jump``), so its extremes, the ones that can end the piece, are those
+    of the first two and the last two skipped cycles; they are decided by the oracle itself
+    (float, or exactly when too close), with the ordinals and prefixes they have there."""
+    key = chain.keys[-1]
+    if states[-1][1] != key[0]:
+        return 0  # the cycle changed colour: the next one is on another path
+    past = tuple(st.at(orc.x) for st, _ in states[-2:-9:-1])  # 1..7 cycles back
+    m = jump.skippable(chain.shadow, key, states[-1][0].at(orc.x), past, run, m_max, TOL)
+    if not m:
+        return 0
+    k0, signs, prot = len(chain.keys), key[1], key[0]
+    forms = jump.path_forms(chain.shadow, key)[0]
+    for i in range(m):
+        chain.keys.append(key)
+        states.append((chain.step(k0 + i, states[-1][0]), prot))
+    ends = {0, 1, m - 2, m - 1}
+    for i in range(m):
+        if i not in ends:
+            orc.trace.extend(signs)
+            continue
+        y, k = states[k0 + i][0], k0 + i  # the state cycle k starts from
+        orc.n = orc.n0 = len(orc.trace)
+        orc.exact_form = chain.form(k, prot)
+        for c, d, sg in forms:
+            got = orc.sign(Aff(c + d * y.a, d * y.b))
+            if got != sg:
+                raise AssertionError("a skipped cycle left the path it was proved to keep")
+    orc.n = len(orc.trace)
+    seqs.extend([out.labels] * m)
+    onsets_hist.extend([len(out.onsets)] * m)
+    times.extend([None] * m)  # read only for "finite", which no skipped cycle reaches
+    return m
 
 
 def _same(a: Piece, b: Piece) -> bool:

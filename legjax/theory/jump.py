@@ -1,0 +1,216 @@
+"""Closed-form skips over the cycles of a guarded probe that provably repeat one branch.
+
+A probe (``returnmap._probe``) follows one start position of a piece cycle by cycle. Once its
+last cycles took one decision path (the same signs of every comparison, the same colour), the
+cycle on that path is one affine map of L2's state, y -> s y + t, with ``s`` and ``t`` exact
+rationals (``returnmap._Shadow.cycle``), and every comparison of the cycle is an affine form
+c + d y of the state at the cycle's start. The set of states that take the path is therefore
+an interval. If every state the next m cycles can reach, for every start of the piece, lies
+strictly inside it (each form keeps its recorded sign, never 0), those m cycles take the same
+path. Then no comparison of theirs has a root on the piece (its ends stay), and the state
+after j of them is the closed form x* + s^j (y - x*) (y + j t for s = 1): the skipped cycles
+are computed without being run.
+
+Where the states can be: for s > 0 every orbit moves monotonically (towards or away from the
+fixed point x* = t / (1 - s), or by t a cycle), so the states of m cycles lie in the hull of
+the piece's image now and m - 1 cycles on; for -1 < s < 0 they alternate sides of x* and
+shrink, so they lie in the ball around x* through the image now. Larger |s| with s < 0, and
+s = 0 (the next state is fixed: "finite" right away) are not skipped.
+
+The probe's status tests must say "go on" in every skipped cycle, as they would when run.
+With d_j(x0) = state_(j+1) - state_j = s^j d_0(x0) and D0 = max over the piece's two ends
+of |d_0| (the probe's delta, ``returnmap._delta``):
+
+- delta_j = |s|^j D0 > TOL (not "limit"; > 0, so not "finite" either);
+- when delta_j > 1e-6 the periodic test looks p = 2..8 cycles back:
+  |state_(j+1) - state_(j+1-p)| = |s|^(j+1-p) |1 + s + ... + s^(p-1)| D0 > TOL, which needs
+  the p cycles back on the same path (``RUN``).
+
+Both are monotone in j, so they are decided at the first and the last skipped cycle.
+
+Everything is decided in guarded floats (``cycle.Fl``: the exact answer or ``Undecided``), on
+enclosures of the exact states at the piece's exact ends, of the exact s, t and forms. An
+``Undecided`` or a failed test skips nothing: the probe runs those cycles as before. So the
+probe's result (ends, status, cycle count, the forms that end it) is the one iterating gives;
+how many cycles to try is predicted in plain floats and only then verified.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from legjax.theory.cycle import Aff, Fl, Undecided, _fl, fmax, fmin, one_cycle
+
+RUN = 2  # cycles on one path before a skip is tried
+PERIODS = range(2, 9)  # the periods the probe tests (returnmap._probe)
+COARSE = 1e-6  # the probe tests periods only while its delta exceeds this
+
+
+class _Record:
+    """An oracle that returns recorded signs in order and keeps the form (f - g, affine in
+    the cycle's start state) of every comparison."""
+
+    def __init__(self, signs):
+        self.signs, self.forms = tuple(signs), []
+
+    def _next(self, f, g) -> int:
+        sg = self.signs[len(self.forms)]
+        self.forms.append(f - g)
+        return sg
+
+    def lt(self, f, g) -> bool:
+        return self._next(f, g) < 0
+
+    def le(self, f, g) -> bool:
+        return self._next(f, g) <= 0
+
+
+def path_forms(shadow, key) -> tuple:
+    """((c, d, sign) as guarded floats, (c, d, sign) float arrays) of every comparison of the
+    cycle on decision path ``key`` = (colour, signs); the state y at the cycle start takes
+    the path iff sign * (c + d y) > 0 for all of them (sufficient; ties need the slope)."""
+    cache = shadow.__dict__.setdefault("path_forms", {})
+    if key not in cache:
+        prot, signs = key
+        rec = _Record(signs)
+        one_cycle(shadow.g, shadow.segs, Aff(Fraction(0), Fraction(1)), prot, rec,
+                  shadow.max_events)  # fmt: skip
+        if len(rec.forms) != len(signs):
+            raise AssertionError("the replayed cycle made fewer comparisons than recorded")
+        guarded = tuple((_fl(h.a), _fl(h.b), sg) for h, sg in zip(rec.forms, signs, strict=True))
+        arr = np.array([[float(h.a), float(h.b), sg] for h, sg in zip(rec.forms, signs,
+                                                                       strict=True)])  # fmt: skip
+        cache[key] = (guarded, arr.reshape(-1, 3))
+    return cache[key]
+
+
+def _pow(x: Fl, n: int) -> Fl:
+    """x**n (n >= 0) by squaring, bounds carried."""
+    out, base = Fl(1.0), x
+    while n:
+        if n & 1:
+            out = out * base
+        base, n = base * base, n >> 1
+    return out
+
+
+def _predict(s: float, t: float, y0: np.ndarray, forms: np.ndarray, m_max: int,
+             tol: float) -> int:  # fmt: skip
+    """Plain-float guess of how many cycles from now stay on the path and pass the status
+    tests (then verified in guarded floats); one less than the first predicted failure."""
+    i = np.arange(m_max)[:, None]
+    if s == 1.0:
+        y = y0[None, :] + i * t
+    else:
+        xs = t / (1 - s)
+        y = xs + s**i * (y0[None, :] - xs)
+    c, d, sg = forms[:, 0, None, None], forms[:, 1, None, None], forms[:, 2, None, None]
+    # states within rounding of a boundary are left to the cycles that are run
+    scale = np.abs(c) + np.abs(d * y[None])
+    bad = ~np.all(sg * (c + d * y[None]) > 1e-9 * scale, axis=(0, 2))
+    d0 = np.max(np.abs((s - 1) * y0 + t))
+    delta = np.abs(s) ** i[:, 0] * d0
+    bad |= delta <= tol * (1 + 1e-9)
+    for p in PERIODS:
+        geo = p if s == 1.0 else (s**p - 1) / (s - 1)
+        dp = np.abs(s) ** (i[:, 0] + 1.0 - p) * abs(geo) * d0
+        bad |= (delta > COARSE * (1 - 1e-9)) & (dp <= tol * (1 + 1e-9))
+    hit = np.flatnonzero(bad)
+    return m_max if hit.size == 0 else int(hit[0]) - 1
+
+
+def _hull(s: Fl, t: Fl, ends: tuple[Fl, Fl], m: int):
+    """Enclosures (lo, hi) of an interval holding every state of the next m cycles from the
+    states ``ends`` at the piece's ends (module docstring), or None (not handled)."""
+    if s.e == 0.0 and s.v == 1.0:
+        last = [y + (m - 1) * t for y in ends]
+    elif s > 0:
+        xs = t / (1 - s)
+        k = _pow(s, m - 1)
+        last = [xs + k * (y - xs) for y in ends]
+    elif s < 0 and s > -1:
+        xs = t / (1 - s)
+        r = fmax(abs(ends[0] - xs), abs(ends[1] - xs))
+        return xs - r, xs + r
+    else:
+        return None
+    ys = (*ends, *last)
+    lo, hi = ys[0], ys[0]
+    for y in ys[1:]:
+        lo, hi = fmin(lo, y), fmax(hi, y)
+    return lo, hi
+
+
+def _verified(s: Fl, t: Fl, y: Fl, past: tuple[Fl, ...], run: int, forms, m: int,
+              tol: float) -> bool:  # fmt: skip
+    """The m cycles from now provably take the path at the probe point and pass the probe's
+    status tests (module docstring); raises ``Undecided`` where guarded floats cannot tell.
+
+    y: the probe point's state now; past[q - 1]: its state q cycles back (q = 1..7); run:
+    the cycles just run on this path (so the closed form holds back to ``run`` cycles ago)."""
+    box = _hull(s, t, (y, y), m)
+    if box is None:
+        return False
+    for c, d, sg in forms:
+        for v in box:
+            h = c + d * v
+            if not (h > 0 if sg > 0 else h < 0):
+                return False
+    d0 = abs((s - 1) * y + t)  # |state after the first skipped cycle - state now|
+    a = abs(s)
+    last = _pow(a, m - 1)
+    if not (d0 > tol and last * d0 > tol):
+        return False
+    unit = s.e == 0.0 and s.v == 1.0
+    xs = None if unit else t / (1 - s)
+    for p in PERIODS:
+        # cycles whose test looks back past the path's start: their states, directly
+        first = max(0, p - 1 - run)
+        for i in range(min(first, m)):
+            if p - 2 - i >= len(past):
+                continue  # that state does not exist: the probe does not test this period
+            new = y + (i + 1) * t if unit else xs + _pow(s, i + 1) * (y - xs)
+            if not abs(new - past[p - 2 - i]) > tol:
+                return False
+        if first >= m:
+            continue
+        geo = Fl(float(p)) if unit else sum_powers(s, p)
+        back = abs(geo) * d0 / _pow(a, p - 1)  # the test at the first skipped cycle
+        if not (_pow(a, first) * back > tol and last * back > tol):
+            return False
+    return True
+
+
+def sum_powers(s: Fl, p: int) -> Fl:
+    """1 + s + ... + s^(p-1)."""
+    out, term = Fl(1.0), Fl(1.0)
+    for _ in range(p - 1):
+        term = term * s
+        out = out + term
+    return out
+
+
+def skippable(shadow, key, y: Fl, past: tuple[Fl, ...], run: int, m_max: int,
+              tol: float) -> int:  # fmt: skip
+    """How many of the next cycles (at most ``m_max``) provably repeat the path ``key`` at
+    the probe point and pass the status tests there, from its state ``y`` now and its states
+    ``past`` (1..7 cycles back; an enclosure each) after ``run`` cycles on this path; 0 when
+    none can be proved (module docstring)."""
+    if m_max < 2:
+        return 0
+    if key not in shadow.rounded:
+        m = shadow.cycle(*key)[0]
+        shadow.rounded[key] = (_fl(m.a), _fl(m.b))
+    t, s = shadow.rounded[key]
+    if s.v == 0.0:
+        return 0
+    guarded, arr = path_forms(shadow, key)
+    try:
+        m = _predict(s.v, t.v, np.array([y.v]), arr, m_max, tol)
+        if m < 2:
+            return 0
+        return m if _verified(s, t, y, past, run, guarded, m, tol) else 0
+    except (Undecided, ZeroDivisionError, OverflowError, FloatingPointError):
+        return 0

@@ -5,11 +5,13 @@ One seeded sample of (vbar, alpha) cells per mechanism, drawn from the ranges of
 ``configs/chart_m{1,2,3}.toml`` (nx = 2001; n_max 60, 60, 120 as there), is classified in
 the same process by
 
-- ``now``: the guarded-float cell as shipped (tight enclosures of max/min, states re-anchored
-  on the exact cycle maps above a bound of 2^-48);
-- ``before``: the same code with the enclosures of the previous release (``fmax``/``fmin``
-  taking the max of both bounds, re-anchoring above 2^-40), patched in for the run; its
-  cells fall back to whole-cell rationals far more often (every M3 cell of region I-III);
+- ``now``: the guarded-float cell as shipped, with ``theory.jump`` (the cycles of a probe
+  that provably repeat one decision path skipped in closed form);
+- ``before``, by ``--against``: ``iterate`` (default), the same code running every cycle
+  (``returnmap.JUMP = False``, the path before the jump); or ``enclosures``, the loose
+  enclosures of the release before the guarded-float fixes (``fmax``/``fmin`` taking the max
+  of both bounds, re-anchoring above 2^-40, no jump), whose cells fall back to whole-cell
+  rationals far more often;
 - ``exact`` (``--exact``): every cell in rationals (``Fraction(float)`` inputs), the
   reference both must equal; slow (seconds per M3 cell).
 
@@ -19,17 +21,18 @@ compared: iterations, pieces, signature, status, period, multiple stepping). The
 may be shared: the speedups are ratios measured in one process, back to back; the absolute
 times are as noisy as the machine.
 
-``--grid N`` instead times every cell of an N x N grid spanning the config's ranges (the
-shipped code only) and extrapolates the 400 x 400 chart's wall time on 2 workers from the
-mean cost per cell (cost varies strongly by alpha row: the first M3 rows run every piece
-for all n_max cycles, the rows above D chatter).
+``--grid N`` instead times every cell of an N x N grid spanning the config's ranges and
+extrapolates the 400 x 400 chart's wall time on 2 workers from the mean cost per cell (cost
+varies strongly by alpha row: the first M3 rows run every piece for all n_max cycles, the
+rows above D chatter); with ``--compare`` the grid is also timed with every cycle run
+(``before``), fields compared cell by cell.
 
 Usage::
 
     python benchmarks/bench_chart.py                 # 40 cells per mechanism (a few min)
     python benchmarks/bench_chart.py --quick         # 8 cells per mechanism
     python benchmarks/bench_chart.py --cells 100 --mech 1 --exact
-    python benchmarks/bench_chart.py --grid 10 --mech 3        # 100 cells, cost per alpha row
+    python benchmarks/bench_chart.py --grid 10 --mech 3 --compare  # cost per alpha row
 """
 
 from __future__ import annotations
@@ -58,15 +61,31 @@ def _loose_fmin(x, y):
 
 
 @contextlib.contextmanager
-def before():
-    """The previous release's enclosures (``fmax``/``fmin`` and ``_REANCHOR``), patched in."""
+def enclosures():
+    """The previous release's enclosures (``fmax``/``fmin`` and ``_REANCHOR``), patched in,
+    every cycle run."""
     saved = cycle.fmax, cycle.fmin, returnmap.fmax, returnmap._REANCHOR
     cycle.fmax, cycle.fmin, returnmap.fmax = _loose_fmax, _loose_fmin, _loose_fmax
     returnmap._REANCHOR = 2.0**-40
     try:
-        yield
+        with iterate():
+            yield
     finally:
         cycle.fmax, cycle.fmin, returnmap.fmax, returnmap._REANCHOR = saved
+
+
+@contextlib.contextmanager
+def iterate():
+    """Every cycle of every probe run (no ``theory.jump``): the per-cycle path."""
+    saved = returnmap.JUMP
+    returnmap.JUMP = False
+    try:
+        yield
+    finally:
+        returnmap.JUMP = saved
+
+
+BEFORE = {"iterate": iterate, "enclosures": enclosures}
 
 
 def _clear():
@@ -91,25 +110,59 @@ def run(mech: int, cells, exact: bool = False) -> list[dict]:
     return out
 
 
+def _timed(mech: int, cells, before, repeat: int) -> tuple[list[dict], list[dict]]:
+    """(now, before) results, each cell's time the least of ``repeat`` runs, the two paths
+    alternating (a loaded machine's drift hits both alike)."""
+    now = old = None
+    for i in range(repeat):
+        order = ("now", "before") if i % 2 == 0 else ("before", "now")
+        for which in order:
+            if which == "now":
+                got = run(mech, cells)
+            else:
+                with before():
+                    got = run(mech, cells)
+            prev = now if which == "now" else old
+            if prev is not None:
+                got = [{**g, "seconds": min(g["seconds"], p["seconds"])}
+                       for g, p in zip(got, prev, strict=True)]  # fmt: skip
+            now, old = (got, old) if which == "now" else (now, got)
+    return now, old
+
+
 def _differs(r, s) -> bool:
     return any(not np.array_equal(np.asarray(r[f]), np.asarray(s[f])) for f in FIELDS)
 
 
-def grid(mech: int, n: int) -> None:
+def grid(mech: int, n: int, compare: bool = False) -> None:
     """Time every cell of an n x n grid over the config's ranges; print the cost per alpha
-    row and the 400 x 400 chart's wall time extrapolated to 2 workers."""
+    row and the 400 x 400 chart's wall time extrapolated to 2 workers (``compare``: also
+    with every cycle run, the same cells, fields compared)."""
     lo, hi, _ = RANGES[mech]
     vbar, alpha = np.linspace(0.0025, 1.0, n), np.linspace(lo, hi, n)
-    rows = [run(mech, [(float(v), float(a)) for v in vbar]) for a in alpha]
+    cells = [[(float(v), float(a)) for v in vbar] for a in alpha]
+    rows = [run(mech, c) for c in cells]
     cost = np.array([[r["seconds"] for r in row] for row in rows])  # (alpha, vbar)
     fb = sum(r["exact_fallback"] for row in rows for r in row)
-    print(f"M{mech} {n} x {n}: seconds per cell by alpha row (mean, max)")
-    for a, row in zip(alpha, cost, strict=True):
-        print(f"  alpha {a:8.4f}: {row.mean():7.3f} {row.max():7.3f}")
+    if compare:
+        with iterate():
+            ref = [run(mech, c) for c in cells]
+        old = np.array([[r["seconds"] for r in row] for row in ref])
+        bad = sum(_differs(r, s) for a, b in zip(rows, ref, strict=True)
+                  for r, s in zip(a, b, strict=True))  # fmt: skip
+    print(f"M{mech} {n} x {n}: seconds per cell by alpha row (mean, max)"
+          + (", every cycle run (mean), speedup" if compare else ""))  # fmt: skip
+    for i, (a, row) in enumerate(zip(alpha, cost, strict=True)):
+        extra = f" {old[i].mean():7.3f} {old[i].sum() / row.sum():5.1f}x" if compare else ""
+        print(f"  alpha {a:8.4f}: {row.mean():7.3f} {row.max():7.3f}{extra}")
     mean = cost.mean()
     print(f"mean {mean:.3f} s per cell (sum {cost.sum():.1f} s, fallbacks {fb}): 400 x 400 on 2 "
-          f"workers ~ {400 * 400 * mean / 2 / 3600:.1f} h; per-cell cost share of the first "
+          f"workers ~ {400 * 400 * mean / 2 / 60:.1f} min; per-cell cost share of the first "
           f"alpha row {cost[0].sum() / cost.sum():.0%}")  # fmt: skip
+    if compare:
+        print(f"every cycle run: mean {old.mean():.3f} s per cell (400 x 400 on 2 workers ~ "
+              f"{400 * 400 * old.mean() / 2 / 60:.1f} min); speedup {old.sum() / cost.sum():.1f}x;"
+              f" cells differing {bad}")  # fmt: skip
 
 
 def main(argv=None) -> int:
@@ -120,10 +173,15 @@ def main(argv=None) -> int:
     ap.add_argument("--exact", action="store_true", help="also every cell in rationals")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--grid", type=int, default=0, metavar="N", help="time an N x N grid")
+    ap.add_argument("--compare", action="store_true", help="--grid: also every cycle run")
+    ap.add_argument("--repeat", type=int, default=2, help="runs per cell and path (least)")
+    ap.add_argument("--against", choices=sorted(BEFORE), default="iterate",
+                    help="the 'before' path (iterate: every cycle run; enclosures: the "
+                    "loose enclosures of the release before)")  # fmt: skip
     args = ap.parse_args(argv)
     if args.grid:
         for mech in args.mech:
-            grid(mech, args.grid)
+            grid(mech, args.grid, args.compare)
         return 0
     n = 8 if args.quick else args.cells
     if n < 1:
@@ -134,9 +192,8 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(args.seed + mech)
         cells = [(float(v), float(a)) for v, a in
                  zip(rng.uniform(0.0025, 1.0, n), rng.uniform(lo, hi, n), strict=True)]  # fmt: skip
-        now = run(mech, cells)
-        with before():
-            old = run(mech, cells)
+        run(mech, cells[:1])  # warm-up (imports, first-call costs): not timed
+        now, old = _timed(mech, cells, BEFORE[args.against], args.repeat)
         ref = run(mech, cells, exact=True) if args.exact else old
         t_now, t_old = (sum(r["seconds"] for r in rs) for rs in (now, old))
         row = [f"M{mech}", str(n), f"{n / t_old:.1f}", f"{n / t_now:.1f}", f"{t_old / t_now:.1f}x",

@@ -206,7 +206,16 @@ def skippable(shadow, key, y: Fl, past: tuple[Fl, ...], run: int, m_max: int,
     t, s = shadow.rounded[key]
     if s.v == 0.0:
         return 0
+    # plain-float screen first (most tries fail at once: a finite piece, an orbit leaving
+    # the path at the next cycle): no arrays built for them
+    sv, tv, yv = s.v, t.v, y.v
+    if not abs((sv - 1) * yv + tv) > tol * (1 + 1e-9):
+        return 0
     guarded, arr = path_forms(shadow, key)
+    for v in (yv, sv * yv + tv):  # the states the first two skipped cycles start from
+        for c, d, sg in arr:
+            if not sg * (c + d * v) > 1e-9 * (abs(c) + abs(d * v)):
+                return 0
     try:
         m = _predict(s.v, t.v, np.array([y.v]), arr, m_max, tol)
         if m < 2:

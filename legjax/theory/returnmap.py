@@ -374,7 +374,7 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
             return d == 0
         return _may_be_zero(d) and new[1] == states[-1][1] and chain.state(k) == chain.state(k - 1)
 
-    run, next_try, k = 0, jump.RUN, 0
+    run, next_try, fails, k = 0, jump.RUN, 0, 0
     while k < n:
         n0 = orc.n0 = len(orc.trace)
         if chain is not None:
@@ -409,7 +409,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         if JUMP and chain is not None and detect and run >= jump.RUN and k >= next_try:
             m = _skip(chain, orc, states, seqs, onsets_hist, times, out, run, n - 1 - k)
             k += m
-            next_try = k + (1 if m else jump.RUN)  # a failed try waits a few cycles
+            fails = 0 if m else fails + 1
+            next_try = k + 2 ** min(fails, 4)  # failed tries wait longer and longer
     if not detect and status == "none":
         status, n_it = "finite" if n == 0 else "none", n
     if chain is not None:
@@ -446,11 +447,8 @@ def _skip(
 
     States come from the exact cycle map rounded (as re-anchoring computes them); labels,
     onset counts and signs are the path's, so the ordinals and prefixes of later forms stay
-    those of the iteration. The piece's ends move as the roots of the skipped comparisons
-    move them: on one path the root of each comparison is monotone in the cycle (within each
-    parity for s < 0; ``jump``), so its extremes, the ones that can end the piece, are those
-    of the first two and the last two skipped cycles; they are decided by the oracle itself
-    (float, or exactly when too close), with the ordinals and prefixes they have there."""
+    those of the iteration; the piece's ends move as the skipped comparisons move them
+    (``_skipped_roots``)."""
     key = chain.keys[-1]
     if states[-1][1] != key[0]:
         return 0  # the cycle changed colour: the next one is on another path
@@ -458,28 +456,44 @@ def _skip(
     m = jump.skippable(chain.shadow, key, states[-1][0].at(orc.x), past, run, m_max, TOL)
     if not m:
         return 0
-    k0, signs, prot = len(chain.keys), key[1], key[0]
-    forms = jump.path_forms(chain.shadow, key)[0]
+    k0 = len(chain.keys)
     for i in range(m):
         chain.keys.append(key)
-        states.append((chain.step(k0 + i, states[-1][0]), prot))
-    ends = {0, 1, m - 2, m - 1}
+        states.append((chain.step(k0 + i, states[-1][0]), key[0]))
+    _skipped_roots(chain, orc, states, key, k0, m)
+    seqs.extend([out.labels] * m)
+    onsets_hist.extend([len(out.onsets)] * m)
+    times.extend([None] * m)  # read only for "finite", which no skipped cycle reaches
+    return m
+
+
+def _skipped_roots(chain: _Chain, orc: Oracle, states, key, k0: int, m: int) -> None:
+    """Extend the oracle's trace over the m skipped cycles k0.. and let their comparisons
+    move the piece's ends. On one path the root (in x0) of each comparison is monotone in
+    the cycle (within each parity for s < 0; ``jump``), so the roots that can end the piece
+    are those of the first and the last skipped cycle (the first two and the last two for
+    s < 0): those comparisons are decided by the oracle itself (in floats, or exactly when
+    too close to call), with the ordinals and prefixes they have in the iteration; the
+    others only extend the trace, as do comparisons that do not depend on the state (d = 0:
+    no root, the recorded sign)."""
+    signs, prot = key[1], key[0]
+    forms = jump.path_forms(chain.shadow, key)[0]
+    ends = {0, m - 1} if chain.shadow.rounded[key][1].v > 0 else {0, 1, m - 2, m - 1}
     for i in range(m):
         if i not in ends:
             orc.trace.extend(signs)
             continue
         y, k = states[k0 + i][0], k0 + i  # the state cycle k starts from
-        orc.n = orc.n0 = len(orc.trace)
+        orc.n0 = len(orc.trace)
         orc.exact_form = chain.form(k, prot)
         for c, d, sg in forms:
-            got = orc.sign(Aff(c + d * y.a, d * y.b))
-            if got != sg:
+            if d.v == 0.0 and d.e == 0.0:
+                orc.trace.append(sg)
+                continue
+            orc.n = len(orc.trace)
+            if orc.sign(Aff(c + d * y.a, d * y.b)) != sg:
                 raise AssertionError("a skipped cycle left the path it was proved to keep")
     orc.n = len(orc.trace)
-    seqs.extend([out.labels] * m)
-    onsets_hist.extend([len(out.onsets)] * m)
-    times.extend([None] * m)  # read only for "finite", which no skipped cycle reaches
-    return m
 
 
 def _same(a: Piece, b: Piece) -> bool:

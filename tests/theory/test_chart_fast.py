@@ -19,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from legjax.theory import chart
-from legjax.theory.cycle import _SAFETY, Fl, fmax, fmin
+from legjax.theory.cycle import _SAFETY, Fl, Undecided, fmax, fmin
 
 GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 EXACT_GEOM = {k: F(v) for k, v in GEOM.items()}
@@ -138,3 +138,142 @@ def test_continued_replay_caches_the_forms_a_fresh_replay_gives(monkeypatch):
         assert len(cont.forms) >= 16  # a long (chattering) cycle
         for (prot, prefix), h in cont.forms.items():
             assert rm._Shadow(g, 64).form(state, prot, prefix) == h
+
+
+# ---- closed-form skips over repeated cycles (theory.jump, issue 16 item 2) ----------------
+
+
+def _walk_pieces(monkeypatch, mech, v, a, start, n_max, *, jump_on=True):
+    """Every field of every piece of the guarded Sigma* walk, and the cycles skipped."""
+    from legjax import theory
+    from legjax.theory import returnmap as rm
+
+    skipped = []
+    real_skip = rm._skip
+    monkeypatch.setattr(rm, "JUMP", jump_on)
+    monkeypatch.setattr(rm, "_skip", lambda *a: skipped.append(real_skip(*a)) or skipped[-1])
+    rm._walk_cached.cache_clear()
+    rm._shadow.cache_clear()
+    A = theory.asymptotic(mech, v, a, start, n_max=n_max, **GEOM)
+    rm._walk_cached.cache_clear()
+    rm._shadow.cache_clear()
+    fields = [(p.lo, p.hi, p.slope, p.intercept, p.protracting, p.sequence, p.onsets,
+               p.onset_time, p.chatter, p.status, p.l, p.q, p.cycles, p.phase_l)
+              for p in A.pieces]  # fmt: skip
+    return A.arithmetic, fields, sum(skipped)
+
+
+# where the skips fire: M3's slow row (drifting orbits on one path, then an unconverged
+# contraction by 0.996 a cycle), M3 region I (a geometric limit, the TOL crossing decides
+# the cycle count) and M1 / M2 at weak coupling (a drift by alpha (vbar + 1) a cycle until
+# the continuum is reached: Sigma^(l+1) = Sigma^l)
+JUMP_CELLS = [(3, 0.5, 0.005, "protraction", 30), (3, 0.9, 0.5, "retraction", 120),
+              (3, 0.3, 0.3, "protraction", 120), (1, 0.3, -0.03, "retraction", 60),
+              (2, 0.2, 0.01, "retraction", 60)]  # fmt: skip
+
+
+@pytest.mark.parametrize(("mech", "v", "a", "start", "n_max"), JUMP_CELLS)
+def test_skipped_cycles_give_the_pieces_iterating_gives(monkeypatch, mech, v, a, start, n_max):
+    """With the closed-form skips, Sigma* has exactly the pieces of running every cycle:
+    the same ends (floats of the exact roots), maps, sequences, statuses, cycle counts l
+    and cycles run; and the skips fire (a good share of the cycles is skipped). The
+    reference is the per-cycle guarded walk, which is decided as exact arithmetic decides it
+    (tests above and test_chart_exact). Catches a skip one cycle too long (cycle count,
+    sequence length, status), a state or a piece end not moved as the skipped comparisons
+    move it (ends, maps), and a skip that never fires (skipped == 0)."""
+    kind0, want, none = _walk_pieces(monkeypatch, mech, v, a, start, n_max, jump_on=False)
+    kind1, got, skipped = _walk_pieces(monkeypatch, mech, v, a, start, n_max)
+    assert none == 0 and kind0 == kind1 == "guarded"
+    assert got == want
+    assert skipped >= 0.25 * sum(p[12] for p in want)  # p[12]: cycles run by the piece
+
+
+def test_a_skip_one_cycle_too_long_or_without_its_roots_is_caught(monkeypatch):
+    """The equality above can fail: skipping one cycle more than proved (a cycle that
+    leaves the path: ``returnmap._skipped_roots`` raises, or Sigma* changes), or skipping
+    without letting the skipped comparisons move the piece's ends (a piece extended too
+    far), changes Sigma* of M3's slow row. Catches a comparison of pieces too coarse to see
+    either mistake (e.g. counts only)."""
+    from legjax.theory import jump
+    from legjax.theory import returnmap as rm
+
+    cell = (3, 0.5, 0.005, "protraction", 30)
+    _, want, _ = _walk_pieces(monkeypatch, *cell, jump_on=False)
+    real = jump.skippable
+    with monkeypatch.context() as mp:
+        mp.setattr(jump, "skippable", lambda *a: (lambda m: m + 1 if m else 0)(real(*a)))
+        try:
+            _, longer, _ = _walk_pieces(mp, *cell)
+        except AssertionError as e:  # the skipped cycle's comparisons disagree with its path
+            longer = str(e)
+    with monkeypatch.context() as mp:
+        mp.setattr(rm, "_skipped_roots", lambda ch, orc, st, key, k0, m:
+                   orc.trace.extend(key[1] * m))  # fmt: skip
+        _, rootless, _ = _walk_pieces(mp, *cell)
+    assert longer != want
+    assert rootless != want
+    assert len(rootless) < len(want)  # pieces merged: ends never moved by skipped cycles
+
+
+def test_m1_drift_skipped_equals_rationals_and_the_step_formula(monkeypatch):
+    """M1 at weak coupling, with skips: every piece of Sigma_r* equals the exact walk
+    (Fraction inputs, every cycle run: ends as floats, status, l), and the largest l is
+    paper.m1_max_steps = ceil(D vbar / (|alpha1| (vbar + 1))) = 16 (docs/chart.md). Catches
+    a drift skipped one cycle too far or too short (l), past the continuum's edge (ends)."""
+    from legjax import theory
+    from legjax.theory import paper
+
+    _, got, skipped = _walk_pieces(monkeypatch, 1, 0.3, -0.03, "retraction", 60)
+    ex = theory.asymptotic(1, F(0.3), F(-0.03), "retraction", n_max=60, **EXACT_GEOM)
+    want = [(float(p.lo), float(p.hi), p.status, p.l) for p in ex.pieces]
+    assert [(p[0], p[1], p[9], p[10]) for p in got] == want
+    assert skipped > 0
+    assert max(p[10] for p in got) == paper.m1_max_steps(0.3, -0.03) == 16
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.one_of(st.just(1.0), st.floats(-0.98, -0.05), st.floats(0.05, 0.999)),
+       st.floats(-0.1, 0.1), st.floats(0.01, 0.99), st.floats(-2.5, 0), st.floats(0.01, 3),
+       st.integers(2, 40))  # fmt: skip
+def test_verified_skips_hold_under_brute_force(s, t, f, lo, width, m):
+    """``jump._verified`` claims that m cycles of y -> s y + t from y stay strictly inside
+    (lo, lo + width) and pass the probe's status tests (steps > tol, returns p = 2..8
+    cycles back > tol, the path extending back). Brute force in rationals, cycle by cycle,
+    must confirm every claim. Catches a wrong hull (s > 0: the ends of the orbit; s < 0:
+    the ball around the fixed point), a power off by one, and a status test decided at the
+    wrong end of the skipped cycles."""
+    from legjax.theory import jump
+
+    tol = 1e-3
+    hi, y = lo + width, lo + f * width  # start inside (lo, hi)
+    forms = ((Fl(-lo), Fl(1.0), 1), (Fl(hi), Fl(-1.0), 1))  # y - lo > 0, hi - y > 0
+    try:
+        if not jump._verified(Fl(s), Fl(t), Fl(y), (), 8, forms, m, tol):
+            return
+    except Undecided:  # too close to call: no claim (the probe then runs the cycles)
+        return
+    S, T = F(s), F(t)
+    ys = [F(y)]
+    for _ in range(8):  # the path extends 8 cycles back (run = 8)
+        ys.insert(0, (ys[0] - T) / S)
+    for _ in range(m):
+        ys.append(S * ys[-1] + T)
+    for i in range(8, 8 + m):  # the skipped cycles start from ys[i]
+        assert F(lo) < ys[i] < F(hi)
+        assert abs(ys[i + 1] - ys[i]) > tol
+        assert all(abs(ys[i + 1] - ys[i + 1 - p]) > tol for p in jump.PERIODS)
+
+
+def test_verified_skips_fire_on_both_signs_of_the_slope():
+    """The brute-force test above is not vacuous: a contraction towards a fixed point inside
+    the interval is proved for many cycles with s > 0, s < 0 and s = 1 (a drift), and a
+    path the orbit leaves is refused (computed by hand: from 0.5 the drift by 0.1 reaches
+    0.95 after 4.5 cycles, so 5 cycles start inside (0.5 .. 0.9) and the 6th would not)."""
+    from legjax.theory import jump
+
+    forms = ((Fl(1.0), Fl(1.0), 1), (Fl(1.0), Fl(-1.0), 1))  # -1 < y < 1
+    for s in (0.9, -0.9):
+        assert jump._verified(Fl(s), Fl(0.0), Fl(0.5), (), 8, forms, 40, 1e-6)
+    edge = ((Fl(1.0), Fl(1.0), 1), (Fl(0.95), Fl(-1.0), 1))  # -1 < y < 0.95
+    assert jump._verified(Fl(1.0), Fl(0.1), Fl(0.5), (), 8, edge, 5, 1e-6)
+    assert not jump._verified(Fl(1.0), Fl(0.1), Fl(0.5), (), 8, edge, 6, 1e-6)

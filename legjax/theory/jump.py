@@ -165,31 +165,26 @@ def _verified(s: Fl, t: Fl, y: Fl, past: tuple[Fl, ...], run: int, forms, m: int
         return False
     unit = s.e == 0.0 and s.v == 1.0
     xs = None if unit else t / (1 - s)
+    sp = [Fl(1.0)]  # s^0 .. s^8
+    for _ in PERIODS:
+        sp.append(sp[-1] * s)
+    geo = Fl(1.0)  # 1 + s + ... + s^(p-1)
     for p in PERIODS:
+        geo = geo + sp[p - 1]
         # cycles whose test looks back past the path's start: their states, directly
         first = max(0, p - 1 - run)
         for i in range(min(first, m)):
             if p - 2 - i >= len(past):
                 continue  # that state does not exist: the probe does not test this period
-            new = y + (i + 1) * t if unit else xs + _pow(s, i + 1) * (y - xs)
+            new = y + (i + 1) * t if unit else xs + sp[i + 1] * (y - xs)
             if not abs(new - past[p - 2 - i]) > tol:
                 return False
         if first >= m:
             continue
-        geo = Fl(float(p)) if unit else sum_powers(s, p)
-        back = abs(geo) * d0 / _pow(a, p - 1)  # the test at the first skipped cycle
-        if not (_pow(a, first) * back > tol and last * back > tol):
+        back = abs(geo) * d0 / abs(sp[p - 1])  # the test at the first skipped cycle
+        if not (abs(sp[first]) * back > tol and last * back > tol):
             return False
     return True
-
-
-def sum_powers(s: Fl, p: int) -> Fl:
-    """1 + s + ... + s^(p-1)."""
-    out, term = Fl(1.0), Fl(1.0)
-    for _ in range(p - 1):
-        term = term * s
-        out = out + term
-    return out
 
 
 def skippable(shadow, key, y: Fl, past: tuple[Fl, ...], run: int, m_max: int,

@@ -457,9 +457,12 @@ def _skip(
     if not m:
         return 0
     k0 = len(chain.keys)
-    for i in range(m):
-        chain.keys.append(key)
-        states.append((chain.step(k0 + i, states[-1][0]), key[0]))
+    chain.keys.extend([key] * m)
+    t, s = chain.shadow.rounded[key]  # as _Chain.step: y -> t + s y, the same roundings
+    x, prot = states[-1]
+    for _ in range(m):
+        x = Aff(t + s * x.a, s * x.b)
+        states.append((x, prot))
     _skipped_roots(chain, orc, states, key, k0, m)
     seqs.extend([out.labels] * m)
     onsets_hist.extend([len(out.onsets)] * m)

@@ -99,7 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs",
                        description="Every figure panel of the paper as PNGs, into "
                        "results/reproduce unless -o. The full run (the shipped configs) "
-                       "takes an estimated 6 to 50 hours on 2 cores, nearly all of it the "
+                       "takes an estimated 3 to 5 hours on 2 cores, nearly all of it the "
                        "400 x 400 M3 chart (docs/reproduction.md); --quick about 1 minute. "
                        "Ends with a table of wall times per figure.")  # fmt: skip
     r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "

@@ -1,38 +1,40 @@
 """Closed-form skips over the cycles of a guarded probe that provably repeat one branch.
 
-A probe (``returnmap._probe``) follows one start position of a piece cycle by cycle. Once its
-last cycles took one decision path (the same signs of every comparison, the same colour), the
-cycle on that path is one affine map of L2's state, y -> s y + t, with ``s`` and ``t`` exact
-rationals (``returnmap._Shadow.cycle``), and every comparison of the cycle is an affine form
-c + d y of the state at the cycle's start. The set of states that take the path is therefore
-an interval. If every state the next m cycles can reach, for every start of the piece, lies
-strictly inside it (each form keeps its recorded sign, never 0), those m cycles take the same
-path. Then no comparison of theirs has a root on the piece (its ends stay), and the state
-after j of them is the closed form x* + s^j (y - x*) (y + j t for s = 1): the skipped cycles
-are computed without being run.
+A probe (``returnmap._probe``) follows one start position x of a piece cycle by cycle; the
+decisions of every cycle are taken at x, the piece is the interval around x on which they
+stay the same. Once its last cycle took a decision path (the signs of every comparison, the
+colour), the cycle on that path is one affine map of L2's state, y -> s y + t, with ``s`` and
+``t`` exact rationals (``returnmap._Shadow.cycle``), and every comparison of the cycle is an
+affine form c + d y of the state at the cycle's start: the states that take the path form an
+interval. If every state x reaches in the next m cycles lies strictly inside it (each form
+keeps its recorded sign, never 0), those m cycles take the same path at x, and the state
+after j of them is the closed form x* + s^j (y - x*) (y + j t for s = 1).
 
-Where the states can be: for s > 0 every orbit moves monotonically (towards or away from the
-fixed point x* = t / (1 - s), or by t a cycle), so the states of m cycles lie in the hull of
-the piece's image now and m - 1 cycles on; for -1 < s < 0 they alternate sides of x* and
-shrink, so they lie in the ball around x* through the image now. Larger |s| with s < 0, and
-s = 0 (the next state is fixed: "finite" right away) are not skipped.
+Where the states can be: for s > 0 the orbit moves monotonically (towards or away from the
+fixed point x* = t / (1 - s), or by t a cycle), so its states lie in the hull of the first
+and the last; for -1 < s < 0 they alternate sides of x* and shrink, so they lie in the ball
+around x* through the first. Larger |s| with s < 0, and s = 0 (the next state is fixed:
+"finite" at once), are not skipped.
 
 The probe's status tests must say "go on" in every skipped cycle, as they would when run.
-With d_j(x0) = state_(j+1) - state_j = s^j d_0(x0) and D0 = max over the piece's two ends
-of |d_0| (the probe's delta, ``returnmap._delta``):
+They are decided on lower bounds at x (the probe's delta, a max over the piece's ends of an
+affine |.|, is at least its value at x). With d0 = state after the first skipped cycle -
+state now, at x:
 
-- delta_j = |s|^j D0 > TOL (not "limit"; > 0, so not "finite" either);
-- when delta_j > 1e-6 the periodic test looks p = 2..8 cycles back:
-  |state_(j+1) - state_(j+1-p)| = |s|^(j+1-p) |1 + s + ... + s^(p-1)| D0 > TOL, which needs
-  the p cycles back on the same path (``RUN``).
+- |s|^j |d0| > TOL (not "limit"; > 0, so not "finite" either);
+- |state_(j+1) - state_(j+1-p)| = |s|^(j+1-p) |1 + s + ... + s^(p-1)| |d0| > TOL for
+  p = 2..8 (not "periodic") where the p cycles back were on this path; where they reach back
+  before it, on those states themselves.
 
-Both are monotone in j, so they are decided at the first and the last skipped cycle.
+Each is monotone in j, so decided at the first and the last skipped cycle. The piece's ends
+move as the skipped cycles' comparisons move them: ``returnmap._skipped_roots`` feeds the
+extreme ones to the probe's oracle.
 
-Everything is decided in guarded floats (``cycle.Fl``: the exact answer or ``Undecided``), on
-enclosures of the exact states at the piece's exact ends, of the exact s, t and forms. An
-``Undecided`` or a failed test skips nothing: the probe runs those cycles as before. So the
-probe's result (ends, status, cycle count, the forms that end it) is the one iterating gives;
-how many cycles to try is predicted in plain floats and only then verified.
+Everything is decided in guarded floats (``cycle.Fl``: the exact answer or ``Undecided``),
+on enclosures of the exact state at x and of the exact s, t and forms. An ``Undecided`` or a
+failed test skips nothing: the probe runs those cycles as before. So the probe's result
+(ends, status, cycle count, the forms that end it) is the one iterating gives; how many
+cycles to try is only predicted in plain floats, then verified.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import numpy as np
 
 from legjax.theory.cycle import Aff, Fl, Undecided, _fl, fmax, fmin, one_cycle
 
-RUN = 2  # cycles on one path before a skip is tried
+RUN = 1  # cycles on one path before a skip is tried (the look-back is checked directly)
 PERIODS = range(2, 9)  # the periods the probe tests (returnmap._probe)
 COARSE = 1e-6  # the probe tests periods only while its delta exceeds this
 
@@ -99,7 +101,7 @@ def _pow(x: Fl, n: int) -> Fl:
 def _predict(s: float, t: float, y0: np.ndarray, forms: np.ndarray, m_max: int,
              tol: float) -> int:  # fmt: skip
     """Plain-float guess of how many cycles from now stay on the path and pass the status
-    tests (then verified in guarded floats); one less than the first predicted failure."""
+    tests (then verified in guarded floats): the offset of the first predicted failure."""
     i = np.arange(m_max)[:, None]
     if s == 1.0:
         y = y0[None, :] + i * t
@@ -118,7 +120,7 @@ def _predict(s: float, t: float, y0: np.ndarray, forms: np.ndarray, m_max: int,
         dp = np.abs(s) ** (i[:, 0] + 1.0 - p) * abs(geo) * d0
         bad |= (delta > COARSE * (1 - 1e-9)) & (dp <= tol * (1 + 1e-9))
     hit = np.flatnonzero(bad)
-    return m_max if hit.size == 0 else int(hit[0]) - 1
+    return m_max if hit.size == 0 else int(hit[0])
 
 
 def _hull(s: Fl, t: Fl, ends: tuple[Fl, Fl], m: int):
@@ -215,6 +217,12 @@ def skippable(shadow, key, y: Fl, past: tuple[Fl, ...], run: int, m_max: int,
         m = _predict(s.v, t.v, np.array([y.v]), arr, m_max, tol)
         if m < 2:
             return 0
-        return m if _verified(s, t, y, past, run, guarded, m, tol) else 0
-    except (Undecided, ZeroDivisionError, OverflowError, FloatingPointError):
+    except (ZeroDivisionError, OverflowError, FloatingPointError):
         return 0
+    for k in (m, m - 1):  # the guess, then one less (a state within rounding of an end)
+        try:
+            if k >= 2 and _verified(s, t, y, past, run, guarded, k, tol):
+                return k
+        except (Undecided, ZeroDivisionError, OverflowError, FloatingPointError):
+            continue
+    return 0

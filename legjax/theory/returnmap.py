@@ -31,6 +31,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from legjax.theory import jump
 from legjax.theory.cycle import (
     _SAFETY,
     EXACT_BUDGET,
@@ -47,6 +48,9 @@ from legjax.theory.cycle import (
     one_cycle,
 )
 
+# skip the cycles of a guarded probe that provably repeat one path (``jump``); False: run
+# every cycle (the reference path of benchmarks/bench_chart.py and the tests)
+JUMP = True
 STARTS = ("retraction", "protraction")
 MICRO = 1e-12  # float pieces narrower than this are rounding artefacts (see _walk)
 TOL = 1e-12  # float tolerance of "equal" states and of convergence in the limit
@@ -370,7 +374,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
             return d == 0
         return _may_be_zero(d) and new[1] == states[-1][1] and chain.state(k) == chain.state(k - 1)
 
-    for k in range(n):
+    run, next_try, fails, k = 0, jump.RUN, 0, 0
+    while k < n:
         n0 = orc.n0 = len(orc.trace)
         if chain is not None:
             orc.exact_form = chain.form(k, states[-1][1])
@@ -381,6 +386,7 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         new = (out.x, out.prot)
         if chain is not None:
             chain.keys.append((states[-1][1], tuple(orc.trace[n0:])))
+            run = run + 1 if len(chain.keys) > 1 and chain.keys[-1] == chain.keys[-2] else 1
             if max(out.x.a.e, out.x.b.e) > _REANCHOR:
                 new = (chain.step(k, states[-1][0]), out.prot)
         delta = _delta(new, states[-1], orc.lo, orc.hi)
@@ -399,6 +405,12 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
                 break
         prev_delta = delta
         states.append(new)
+        k += 1
+        if JUMP and chain is not None and detect and run >= jump.RUN and k >= next_try:
+            m = _skip(chain, orc, states, seqs, onsets_hist, times, out, run, n - 1 - k)
+            k += m
+            fails = 0 if m else fails + 1
+            next_try = k + 2 ** min(fails, 4)  # failed tries wait longer and longer
     if not detect and status == "none":
         status, n_it = "finite" if n == 0 else "none", n
     if chain is not None:
@@ -424,6 +436,67 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
     if chain is not None:
         pc = dataclasses.replace(pc, exact=chain.values(len(seqs), first is not None))
     return pc, orc.hi_form
+
+
+def _skip(
+    chain: _Chain, orc: Oracle, states, seqs, onsets_hist, times, out, run: int, m_max: int
+) -> int:
+    """Skip the next cycles of a guarded probe where ``jump.skippable`` proves that they
+    repeat the last cycle's decision path at the probe point and pass every status test;
+    append what running them would have. Returns the number skipped (0: none proved).
+
+    States come from the exact cycle map rounded (as re-anchoring computes them); labels,
+    onset counts and signs are the path's, so the ordinals and prefixes of later forms stay
+    those of the iteration; the piece's ends move as the skipped comparisons move them
+    (``_skipped_roots``)."""
+    key = chain.keys[-1]
+    if states[-1][1] != key[0]:
+        return 0  # the cycle changed colour: the next one is on another path
+    past = tuple(st.at(orc.x) for st, _ in states[-2:-9:-1])  # 1..7 cycles back
+    m = jump.skippable(chain.shadow, key, states[-1][0].at(orc.x), past, run, m_max, TOL)
+    if not m:
+        return 0
+    k0 = len(chain.keys)
+    chain.keys.extend([key] * m)
+    t, s = chain.shadow.rounded[key]  # as _Chain.step: y -> t + s y, the same roundings
+    x, prot = states[-1]
+    for _ in range(m):
+        x = Aff(t + s * x.a, s * x.b)
+        states.append((x, prot))
+    _skipped_roots(chain, orc, states, key, k0, m)
+    seqs.extend([out.labels] * m)
+    onsets_hist.extend([len(out.onsets)] * m)
+    times.extend([None] * m)  # read only for "finite", which no skipped cycle reaches
+    return m
+
+
+def _skipped_roots(chain: _Chain, orc: Oracle, states, key, k0: int, m: int) -> None:
+    """Extend the oracle's trace over the m skipped cycles k0.. and let their comparisons
+    move the piece's ends. On one path the root (in x0) of each comparison is monotone in
+    the cycle (within each parity for s < 0; ``jump``), so the roots that can end the piece
+    are those of the first and the last skipped cycle (the first two and the last two for
+    s < 0): those comparisons are decided by the oracle itself (in floats, or exactly when
+    too close to call), with the ordinals and prefixes they have in the iteration; the
+    others only extend the trace, as do comparisons that do not depend on the state (d = 0:
+    no root, the recorded sign)."""
+    signs, prot = key[1], key[0]
+    forms = jump.path_forms(chain.shadow, key)[0]
+    ends = {0, m - 1} if chain.shadow.rounded[key][1].v > 0 else {0, 1, m - 2, m - 1}
+    for i in range(m):
+        if i not in ends:
+            orc.trace.extend(signs)
+            continue
+        y, k = states[k0 + i][0], k0 + i  # the state cycle k starts from
+        orc.n0 = len(orc.trace)
+        orc.exact_form = chain.form(k, prot)
+        for c, d, sg in forms:
+            if d.v == 0.0 and d.e == 0.0:
+                orc.trace.append(sg)
+                continue
+            orc.n = len(orc.trace)
+            if orc.sign(Aff(c + d * y.a, d * y.b)) != sg:
+                raise AssertionError("a skipped cycle left the path it was proved to keep")
+    orc.n = len(orc.trace)
 
 
 def _same(a: Piece, b: Piece) -> bool:

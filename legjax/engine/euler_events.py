@@ -25,8 +25,9 @@ about 64 iterations per cycle (4 of them switches) instead of 400-2200 steps: 1,
 average and 2,420 at vbar = 1 for 15,000 steps. An iteration costs about 100 vector
 operations and, on XLA:CPU, one pass over the batch per carried array; measured, it costs
 20-35 ns per run against 1-3 ns for a scan step, so on the 2-core CPU this path is no
-faster than the scan (docs/performance.md) and is not the default
-(``simulate.run_batch(events=True)`` selects it).
+faster than the scan at dt 0.01; at smaller dt the scan's steps grow and these iterations
+barely do (3.9x at dt 0.001), so sweeps choose it there (``simulate.events_pay``;
+``simulate.run_batch(events=True)`` selects it by hand; docs/performance.md).
 
 Applies to pairs with the sender (leg 0, the reference) uncoupled and one M1 or M2 coupling
 0 -> 1 (``applies``). M3's PEP changes at every step of the sender's retraction, so M3 and

@@ -442,6 +442,7 @@ def _reproduce(args) -> int:
 def _sweep(args) -> int:
     from legjax.cube import io, reduce, zarrstore
     from legjax.cube.store import SweepStore, output_lock, remove_stale_temp
+    from legjax.engine import simulate
     from legjax.sweep import write_sweep
 
     cfg, out = _load(args)
@@ -453,7 +454,11 @@ def _sweep(args) -> int:
         if _up_to_date(out, ("sweep", cfg.method, cfg.hash()), args.overwrite):
             return 0
         kind = zarrstore.ZarrSweepStore if zarrstore.is_zarr(out) else SweepStore
-        store = kind(out, cfg, cfg.n_runs, cfg.chunk_size, overwrite=args.overwrite)
+        # balanced: every chunk is padded to one size, so 20,000 runs in chunks of 16,384
+        # would compute 32,768 lanes; 2 x 10,000 compute none in vain (an existing
+        # directory keeps its own chunk size)
+        chunk = simulate.balanced_chunk(cfg.n_runs, cfg.chunk_size)
+        store = kind(out, cfg, cfg.n_runs, chunk, overwrite=args.overwrite)
         _check_disk(cfg, out, store)
         if store.done_before:
             note = (f" (chunk size {store.chunk_size} from the sweep directory, not "

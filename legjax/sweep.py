@@ -157,8 +157,8 @@ def estimate(cfg: Config) -> Estimate:
     per_run_cube = phased * (2 * db + 9) + 4
     static = 0 if cfg.network is None else n_ic * (phased * 9 + 9)
     cube = runs * per_run_cube + n_slices * per_slice + static + 64 * 2**10
-    chunk_size = min(cfg.chunk_size, runs)
-    n_chunks = -(-runs // cfg.chunk_size)
+    chunk_size = simulate.balanced_chunk(runs, cfg.chunk_size)  # as the sweep's store
+    n_chunks = -(-runs // chunk_size)
     chunks = runs * _result_bytes(cfg) + n_chunks * 4 * 2**10  # + zip headers per chunk
     legs = 2 if cfg.network is None else len(cfg.network.legs)
     work = chunk_size * config.bytes_per_run(legs, 3 if cfg.network is None else 5)

@@ -37,3 +37,22 @@ def test_map_chunks_pads_only_to_the_balanced_size():
     ndev = len(jax.local_devices())
     assert sizes == [-(-5 // ndev) * ndev] * 2
     np.testing.assert_array_equal(out["v"], 2 * np.arange(10.0))
+
+
+def test_a_cli_sweep_stores_balanced_chunks(tmp_path):
+    """Bug: ``legjax sweep`` kept a store at the configured chunk size, so its last chunk was
+    padded to it (20 runs in chunks of 16: 32 lanes). Expected by hand: 2 x 10, as
+    ``balanced_chunk``'s closed form gives, in the manifest and in the dry-run plan."""
+    import json
+
+    from legjax import cli
+
+    cfg = tmp_path / "q.toml"
+    cfg.write_text(
+        '[sweep]\nvbar = [0.5, 0.9]\nalpha = [-0.6]\nic = { num = 10, start = ["retraction"] }\n'
+        "[integrate]\ntransient = 0.0\nwindow = 10.0\n[run]\nchunk_size = 16\n"
+    )
+    out = tmp_path / "q.nc"
+    assert cli.main(["sweep", str(cfg), "-o", str(out), "--keep-chunks", "-q"]) == 0
+    manifest = json.loads((tmp_path / "q.nc.parts" / "manifest.json").read_text())
+    assert (manifest["n_runs"], manifest["chunk_size"]) == (20, 10)

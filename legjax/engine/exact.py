@@ -275,7 +275,9 @@ def one_cycle(x, prot, p: ExactParams) -> Cycle:
 # periods 2-4 settle no further run and cost about twice as much (docs/performance.md).
 MAX_PERIOD = 1
 MIN_LANES = 64  # smallest compacted batch of the event loop (``_cascade``)
-COMPACT_MIN_RUNS = 2**18  # grids this large compact their lanes (``run_chunks``)
+# Lanes per device of the run queue (``_queue``) that ``run_chunks`` uses: on the dense M1
+# grid 1,024 beat 512 and 2,048 (docs/performance.md).
+LANES = 1024
 
 
 class _Past(NamedTuple):
@@ -352,13 +354,14 @@ def _events(x, prot, p: ExactParams, g: _Seg, active, snap_free: bool) -> _Out:
                 jnp.sin(ang))  # fmt: skip
 
 
-def _step(k, ln: _Lanes, p: ExactParams, g: _Seg, k_lo, k_hi, mask, max_period: int):
-    """Cycle ``k`` of the runs in ``mask`` (the others are left as they are): a run whose
-    start state repeats a stored one is frozen (``settled``, ``period``; ``_fill`` adds the
-    rest of its window), the others go through the event loop."""
-    period = _replay(ln.x, ln.prot, ln.past) if max_period else jnp.zeros_like(ln.settled)
-    hit = mask & (period > 0)
-    run = mask & ~hit
+def _step(k, ln: _Lanes, p: ExactParams, g: _Seg, k_lo, k_hi, n, mask, max_period: int):
+    """Cycle ``k`` (() or per run) of the runs in ``mask`` (the others are left as they are)
+    through the event loop. A run whose state at
+    the next cycle start repeats a stored start state (``_replay``) is frozen there, at cycle
+    ``k + 1`` (``settled``, ``period``; ``_fill`` adds the rest of its window), if that cycle
+    is one it would run (``k + 1 <= k_hi``, ``k + 1 < n``): the test at the end of this cycle
+    is the one the next cycle's start would make, one loop iteration earlier."""
+    run = mask
     idle = _Out(ln.x, ln.prot, jnp.zeros_like(ln.settled), jnp.zeros_like(ln.settled),
                 jnp.zeros_like(ln.prot), jnp.zeros_like(ln.x), jnp.zeros_like(ln.x))  # fmt: skip
     ev = functools.partial(_events, snap_free=max_period > 0)
@@ -373,18 +376,19 @@ def _step(k, ln: _Lanes, p: ExactParams, g: _Seg, k_lo, k_hi, mask, max_period: 
         on1 + win.astype(i32), on2 + jnp.where(win, cur.onsets, 0),
         chatter + jnp.where(win, cur.chatter, 0),
     )  # fmt: skip
-    past = ln.past
+    x = jnp.where(run, cur.x_end, ln.x)
+    prot = jnp.where(run, cur.prot_end, ln.prot)
+    past, settled, period = ln.past, ln.settled, ln.period
     if max_period:
         new = _Past(_bits(ln.x), ln.prot, *cur)
         shifted = jax.tree_util.tree_map(
             lambda a, v: jnp.concatenate([v[:, None], a[:, :-1]], axis=1), past, new
         )
         past = jax.tree_util.tree_map(lambda a, b: jnp.where(run[:, None], a, b), shifted, past)
-    return _Lanes(
-        x=jnp.where(run, cur.x_end, ln.x), prot=jnp.where(run, cur.prot_end, ln.prot), acc=acc,
-        past=past, settled=jnp.where(hit, k, ln.settled), period=jnp.where(hit, period,
-                                                                           ln.period),
-    )  # fmt: skip
+        nxt = _replay(x, prot, past)
+        hit = run & (nxt > 0) & (k + 1 <= k_hi) & (k + 1 < n)
+        settled, period = jnp.where(hit, k + 1, settled), jnp.where(hit, nxt, period)
+    return _Lanes(x=x, prot=prot, acc=acc, past=past, settled=settled, period=period)
 
 
 def _cascade(k, ln: _Lanes, p, g, k_lo, k_hi, n, sizes: tuple[int, ...], max_period: int):
@@ -402,7 +406,7 @@ def _cascade(k, ln: _Lanes, p, g, k_lo, k_hi, n, sizes: tuple[int, ...], max_per
 
     def body(c):
         k, ln = c
-        return k + 1, _step(k, ln, p, g, k_lo, k_hi, need(k, ln), max_period)
+        return k + 1, _step(k, ln, p, g, k_lo, k_hi, n, need(k, ln), max_period)
 
     k, ln = jax.lax.while_loop(cond, body, (k, ln))
     if not sizes:
@@ -447,6 +451,103 @@ def _fill(ln: _Lanes, k_lo, k_hi, max_period: int) -> _Lanes:
     return ln._replace(x=x, prot=prot, acc=acc)
 
 
+class _Queue(NamedTuple):
+    """Carry of ``_queue``: a buffer of ``W`` lanes, each holding one run (``r``, ``m`` =
+    empty) at its own next cycle ``k``, the next run to start and the results so far."""
+
+    ln: _Lanes  # (W,) leaves
+    k: jax.Array  # (W,) int32
+    r: jax.Array  # (W,) int32
+    fin: jax.Array  # (W, 5) the lane's float inputs: x0, ur, a1, a2, a3
+    iin: jax.Array  # (W, 2) int32: k_lo, k_hi
+    head: jax.Array  # () int32, first run not yet started
+    out_f: jax.Array  # (m, 3) s_cos, s_sin, x of the finished runs
+    out_i: jax.Array  # (m, 7) int32 cycles, undefined, on1, on2, chatter, prot, settled
+
+
+def _fresh(x, prot, slots: int) -> _Lanes:
+    """``_Lanes`` at cycle 0 of runs starting from ``(x, prot)`` ((W,) each)."""
+    zi, zf, no = jnp.zeros(x.shape, jnp.int32), jnp.zeros_like(x), jnp.zeros_like(prot)
+    nan_bits = jnp.full((x.shape[0], slots), _bits(jnp.asarray(jnp.nan, x.dtype)))  # no match
+    zs = lambda a: jnp.zeros((x.shape[0], slots), a.dtype)  # noqa: E731
+    past = _Past(nan_bits, zs(no), zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf))
+    return _Lanes(x, prot, (zf, zf, zi, zi, zi, zi, zi), past, zi - 1, zi)
+
+
+def _queue(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, lanes: int):
+    """``_loop`` with a fixed buffer of ``lanes`` lanes fed from a queue of the batch's runs
+    (so one compiled shape, whatever the batch): each iteration runs one cycle (``_step``) of
+    every lane that needs it, each lane at its own cycle; a run that is done (periodic, or
+    its window over) is retired (``_fill``, then its sums scattered to the results) and its
+    lane refilled with the next run, whenever an eighth of the lanes are idle (or all are).
+    The per-run arithmetic is ``_loop``'s, cycle for cycle: the results are the same, bit
+    for bit; only the order in which runs are visited differs."""
+    dtype, m, w = x.dtype, x.shape[0], lanes
+    i32 = jnp.int32
+    slots = max(max_period, 1)
+    fin_all = jnp.concatenate([x[:, None], p.ur[:, None], p.a], axis=1)
+    iin_all = jnp.stack([prot.astype(i32), k_lo, k_hi], axis=1)
+
+    def keep(c: _Queue):  # lanes whose run still needs a cycle (``_loop``'s ``need``)
+        return (c.r < m) & (c.ln.period == 0) & (c.k <= c.iin[:, 1]) & (c.k < n_cycles)
+
+    def refill(c: _Queue) -> _Queue:
+        busy = keep(c)
+        done = (c.r < m) & ~busy
+        ln = _fill(c.ln, c.iin[:, 0], c.iin[:, 1], max_period) if max_period else c.ln
+        s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
+        at = jnp.where(done, c.r, m)  # m: dropped
+        out_f = c.out_f.at[at].set(jnp.stack([s_cos, s_sin, ln.x], axis=1), mode="drop")
+        res_i = jnp.stack([cycles, undefined, on1, on2, chatter, ln.prot.astype(i32),
+                           ln.settled], axis=1)  # fmt: skip
+        out_i = c.out_i.at[at].set(res_i, mode="drop")
+        free = ~busy
+        idx = c.head + jnp.cumsum(free, dtype=i32) - 1
+        new = free & (idx < m)
+        src = jnp.where(new, idx, m)
+        fin = fin_all.at[src].get(mode="fill", fill_value=0)
+        got = iin_all.at[src].get(mode="fill", fill_value=0)
+        init = _fresh(fin[:, 0], got[:, 0] > 0, slots)
+        lane = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(new.reshape((w,) + (1,) * (a.ndim - 1)), a, b), init, c.ln
+        )
+        return _Queue(
+            ln=lane, k=jnp.where(new, 0, c.k), r=jnp.where(new, idx, jnp.where(free, m, c.r)),
+            fin=jnp.where(new[:, None], fin, c.fin), iin=jnp.where(new[:, None], got[:, 1:], c.iin),
+            head=jnp.minimum(c.head + jnp.sum(free, dtype=i32), m).astype(i32), out_f=out_f,
+            out_i=out_i,
+        )  # fmt: skip
+
+    def body(c: _Queue) -> _Queue:
+        busy = keep(c)
+        # Refilling costs a gather and a scatter: batch it (an eighth of the lanes idle).
+        idle = jnp.sum(~busy, dtype=i32)
+        c = jax.lax.cond(~jnp.any(busy) | ((c.head < m) & (idle * 8 >= w)), refill,
+                         lambda c: c, c)  # fmt: skip
+        busy = keep(c)
+        q = dataclasses.replace(p, ur=c.fin[:, 1], a=c.fin[:, 2:])
+        g = jax.vmap(lambda q: _segments(q, dtype))(q)
+        ln = _step(c.k, c.ln, q, g, c.iin[:, 0], c.iin[:, 1], n_cycles, busy, max_period)
+        return c._replace(ln=ln, k=jnp.where(busy, c.k + 1, c.k))
+
+    c = _Queue(
+        ln=_fresh(jnp.zeros(w, dtype), jnp.zeros(w, bool), slots), k=jnp.zeros(w, i32),
+        r=jnp.full(w, m, i32), fin=jnp.zeros((w, 5), dtype), iin=jnp.zeros((w, 2), i32),
+        head=i32(0), out_f=jnp.zeros((m, 3), dtype), out_i=jnp.zeros((m, 7), i32),
+    )  # fmt: skip
+    c = jax.lax.while_loop(lambda c: (c.head < m) | jnp.any(c.r < m), body, c)
+    s_cos, s_sin, x_end = c.out_f[:, 0], c.out_f[:, 1], c.out_f[:, 2]
+    cycles, undefined, on1, on2, chatter, prot_end, settled = c.out_i.T
+    phase, resultant = simulate.circular_summary(s_cos, s_sin, cycles)
+    out = ExactResult(
+        phase=phase[:, None], resultant=resultant[:, None], cycles=cycles[:, None],
+        undefined=undefined[:, None], onsets=jnp.stack([on1, on2], axis=-1), chatter=chatter,
+        x=jnp.stack([jnp.full_like(x_end, p.ipep), x_end], axis=-1),
+        prot=jnp.stack([jnp.ones(m, bool), prot_end > 0], axis=-1),
+    )  # fmt: skip
+    return out, settled
+
+
 def _levels(n: int) -> list[int]:
     """Compacted batch sizes of ``_cascade``, largest first (an eighth of the last each,
     at least ``MIN_LANES``)."""
@@ -457,13 +558,16 @@ def _levels(n: int) -> list[int]:
     return out
 
 
-def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, compact=False):
+def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, compact=False,
+          lanes: int = 0):  # fmt: skip
     """``run_batch`` plus ``settled`` ((runs,) int32: the cycle at which the shortcut took
     over, -1 if none). Written over the whole batch (leading run axis), not vmapped: each
     cycle runs the event loop only on the runs that still need it (not yet periodic, window
     not over), compacted into a smaller batch when they are few, and skips it when there are
     none; the loop ends after the batch's last window cycle, and ``_fill`` adds the periodic
     rest of each frozen run's window in closed form."""
+    if lanes:
+        return _queue(x, prot, p, k_lo, k_hi, n_cycles, max_period, min(lanes, x.shape[0]))
     dtype = x.dtype
     g = jax.vmap(lambda q: _segments(q, dtype))(p)
     n_runs = x.shape[0]
@@ -522,31 +626,33 @@ def run_batch(
     n_cycles: int,
     max_period: int = MAX_PERIOD,
     compact: bool = False,
+    lanes: int = 0,
 ) -> ExactResult:
     """``run_one`` over a leading run axis of every array leaf; ``compact``: lane compaction
     (``_cascade``). Not jitted: see ``compiled_batch``."""
-    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact)[0]
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact, lanes)[0]
 
 
 def settled_batch(x, prot, p: ExactParams, k_lo, k_hi, *, n_cycles: int,
-                  max_period: int = MAX_PERIOD, compact: bool = False
+                  max_period: int = MAX_PERIOD, compact: bool = False, lanes: int = 0
                   ) -> tuple[ExactResult, jax.Array]:  # fmt: skip
     """``run_batch`` and, per run, the first cycle that the shortcut replayed instead of
     running the event loop ((runs,) int32, -1: none up to ``k_hi``). A diagnostic for
     benchmarks and tests; not jitted."""
-    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact)
+    return _loop(x, prot, p, k_lo, k_hi, n_cycles, max_period, compact, lanes)
 
 
 _CACHE: dict = {}
 
 
-def compiled_batch(n_cycles: int, max_period: int = MAX_PERIOD, compact: bool = False):
+def compiled_batch(n_cycles: int, max_period: int = MAX_PERIOD, compact: bool = False,
+                   lanes: int = 0):  # fmt: skip
     """A jitted ``run_batch`` sharded over the local devices along the run axis (as the Euler
     engine's), cached per setting (static parameters retrace through the pytree)."""
-    key = (n_cycles, max_period, compact)
+    key = (n_cycles, max_period, compact, lanes)
     if key not in _CACHE:
         fn = lambda *a: run_batch(*a, n_cycles=n_cycles, max_period=max_period,  # noqa: E731
-                                  compact=compact)  # fmt: skip
+                                  compact=compact, lanes=lanes)  # fmt: skip
         _CACHE[key] = simulate.sharded_jit(fn, independent=True)
     return _CACHE[key]
 
@@ -621,12 +727,12 @@ def run_chunks(
     """Run every row of ``args`` (from ``pair_grid``) in chunks of at most ``chunk_size``
     runs, sharded over the local devices (``simulate.map_chunks``; ``kw``: its ``store`` and
     ``executor``). ``progress(done_runs, total_runs)`` is called after each chunk;
-    ``max_period``: the periodic-orbit shortcut (``run_one``; 0 = off, same results); grids
-    of at least ``COMPACT_MIN_RUNS`` runs compact their lanes (``_cascade``). Returns the
-    ``ExactResult`` fields as numpy arrays with a leading run axis."""
-    n_rows = args.n if isinstance(args, simulate.Rows) else len(args[0])
-    compact = n_rows >= COMPACT_MIN_RUNS
-    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", (n_cycles, max_period, compact))
+    ``max_period``: the periodic-orbit shortcut (``run_one``; 0 = off, same results). Each
+    device feeds its runs through a queue of ``LANES`` lanes (``_queue``): one compiled
+    shape, whatever the grid. Returns the ``ExactResult`` fields as numpy arrays with a
+    leading run axis."""
+    args_k = (n_cycles, max_period, False, LANES)
+    fn = simulate.Kernel("legjax.engine.exact", "compiled_batch", args_k)
     return simulate.map_chunks(fn, args, chunk_size=chunk_size, progress=progress, **kw)
 
 

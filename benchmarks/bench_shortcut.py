@@ -1,18 +1,20 @@
-"""By-hand benchmark of the exact engine's periodic-orbit shortcut (``exact.run_chunks``'s
-``max_period``, ``docs/exact.md``) on the dense M1 sweep, against the event loop without it
-and against the hand-vectorised C Euler reference (``shared/bench/ref.c``, workload c), all in
-this one script, on the same grid. Not run in CI.
+"""By-hand benchmark of the exact engine on the dense M1 sweep (``exact.run_chunks``: the run
+queue and the periodic-orbit shortcut, ``docs/exact.md``) against the hand-vectorised C Euler
+reference (``shared/bench/ref.c``, workload c), all in this one script, on the same grid. Not
+run in CI.
 
 Dense sweep: 256 vbar in [0.1, 1] x 256 alpha1 = -2 (m + 1) / 256 x 64 ICs equally spaced in
 [IPEP, IAEP], retraction start, transient 50 + window 100 (``ref.c``'s workload c, whose
-Euler protocol has the same 15,000 steps of 0.01). Each legjax row is one timed call over the
-whole grid after a compiling call on its first chunk; the C row is one run of ``ref c -t N``
-with N the usable cores, built with ``shared/bench/README.md``'s line. The shortcut's results
-are compared with the event loop's (counts exact, phases to 1e-12), and the share of runs
-(and of their window cycles) that the shortcut replays is measured with
-``exact.settled_batch``, per alpha too. Lane waiting: a chunk runs the event loop in a cycle
-as long as any of its runs needs it; "event-loop cycles" counts those chunk cycles against the
-cycles the runs themselves need.
+Euler protocol has the same 15,000 steps of 0.01). Each legjax row is a fresh process (what a
+``legjax sweep`` pays): it builds the grid's inputs, then calls ``run_chunks`` on the whole grid
+twice; the first call includes every compilation, the second reuses it. The C reference is run
+before and after the legjax rows (``ref c -t N``, N the usable cores, built with
+``shared/bench/README.md``'s line); the ratios use the mean of its two walls. Rows: this engine
+(default; chunk 65,536 too; no shortcut), the engine before the run queue (git ``QUEUE_REV``,
+lane compaction by batch sizes) and the engine before the shortcut (git ``BASE_REV``), each
+loaded from git into its child. Every row's results are compared with the default row's
+(counts exact, phases to 1e-12). Then the share of runs (and of their window cycles) that the
+shortcut replays (``exact.settled_batch``), per alpha too.
 
 Usage::
 
@@ -22,6 +24,7 @@ Usage::
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -45,6 +48,7 @@ import common  # noqa: E402
 from common import render  # noqa: E402
 
 BASE_REV = "9299454"  # the engine before the shortcut (main when it was started)
+QUEUE_REV = "799b5e1"  # the engine before the run queue (lane compaction by batch sizes)
 
 ROOT = Path(__file__).resolve().parents[1]
 DENSE = (256, 256, 64)
@@ -115,34 +119,43 @@ def base_engine(rev: str):
     return mod
 
 
-def timed_sweep(args, n_cycles: int, chunk: int, max_period, engine=exact) -> tuple[float, dict]:
-    """One call over the whole grid after a compiling call on its first chunk
-    (``max_period`` None: the engine's own default, for the base engine)."""
-    import jax
-
-    kw = {} if max_period is None else {"max_period": max_period}
-    first = jax.tree_util.tree_map(lambda a: a[:chunk], args)
-    engine.run_chunks(first, n_cycles, chunk_size=chunk, **kw)
+def child_main(spec: dict) -> None:
+    """One row in a fresh process: build the grid, then ``run_chunks`` on all of it twice
+    (the first call compiles); saves the results to ``spec["out"]`` and prints the walls."""
     t0 = time.perf_counter()
-    out = engine.run_chunks(args, n_cycles, chunk_size=chunk, **kw)
-    return time.perf_counter() - t0, out
-
-
-def warm_rows(args, n_cycles: int, c_wall: float, chunks=(4096, 8192, 16384)) -> list[list[str]]:
-    """Rows: the shortcut (default max_period) over the whole grid twice per chunk size, in
-    this process. The first call compiles, besides the first chunk's loop, every compacted
-    batch size (lane compaction, up to tens of seconds); the second reuses them all, as a
-    second sweep in one session, or a cluster worker's later chunks, does."""
-    n = len(args[0])
-    rows = []
-    for chunk in chunks:
-        print(f"  warm calls, chunk {chunk} ...", file=sys.stderr, flush=True)
-        first, _ = timed_sweep(args, n_cycles, chunk, None)
+    args, _, n_cycles = exact.pair_grid(make_config(tuple(spec["grid"])))
+    build = time.perf_counter() - t0
+    engine = exact if spec["rev"] is None else base_engine(spec["rev"])
+    kw = {} if spec["max_period"] is None else {"max_period": spec["max_period"]}
+    walls = []
+    for _ in range(2):
         t0 = time.perf_counter()
-        exact.run_chunks(args, n_cycles, chunk_size=chunk)
-        warm = time.perf_counter() - t0
-        rows.append([f"{chunk:,}", f"{first:.2f}", f"{warm:.2f}", f"{n / warm:.3g}",
-                     f"{c_wall / first:.2f}x", f"{c_wall / warm:.2f}x"])  # fmt: skip
+        out = engine.run_chunks(args, n_cycles, chunk_size=spec["chunk"], **kw)
+        walls.append(time.perf_counter() - t0)
+    np.savez(spec["out"], **{f: out[f] for f in COMPARED})
+    print(json.dumps({"build": build, "first": walls[0], "second": walls[1]}))
+
+
+def legjax_rows(grid, auto: int) -> list[tuple[str, int, dict, str]]:
+    """``(name, chunk, walls, agreement with the first row)`` of each legjax row, each in a
+    fresh process."""
+    cases = [("exact (default)", auto, None, None),
+             ("exact, chunk 65,536", 65536, None, None),
+             ("exact, no shortcut (max_period 0)", auto, 0, None),
+             (f"exact before the run queue ({QUEUE_REV})", auto, None, QUEUE_REV),
+             (f"exact before the shortcut ({BASE_REV})", 4096, None, BASE_REV)]  # fmt: skip
+    rows, ref = [], None
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (name, chunk, mp, rev) in enumerate(cases):
+            print(f"  {name}, chunk {chunk} ...", file=sys.stderr, flush=True)
+            out = os.path.join(tmp, f"{i}.npz")
+            spec = {"grid": list(grid), "chunk": chunk, "max_period": mp, "rev": rev, "out": out}
+            walls = common.run_child(__file__, spec)
+            with np.load(out) as z:
+                res = {f: z[f] for f in z.files}
+            os.remove(out)
+            ref = res if ref is None else ref
+            rows.append((name, chunk, walls, "-" if res is ref else compare(res, ref)))
     return rows
 
 
@@ -150,7 +163,8 @@ def settled(args, n_cycles: int, chunk: int, max_period: int) -> np.ndarray:
     """``exact.settled_batch`` over the grid, chunk by chunk: (runs,) first replayed cycle."""
     import jax
 
-    fn = jax.jit(lambda *a: exact.settled_batch(*a, n_cycles=n_cycles, max_period=max_period))
+    fn = jax.jit(lambda *a: exact.settled_batch(*a, n_cycles=n_cycles, max_period=max_period,
+                                                lanes=exact.LANES))  # fmt: skip
     n = len(args[0])
     out = []
     with jax.enable_x64(True):
@@ -192,6 +206,9 @@ def share_rows(s: np.ndarray, args, shape, chunk: int) -> tuple[list[list[str]],
     return rows, note
 
 
+COMPARED = ("phase", "cycles", "undefined", "onsets", "chatter", "prot")
+
+
 def compare(on: dict, off: dict) -> str:
     counts = all(np.array_equal(on[f], off[f]) for f in ("cycles", "undefined", "onsets",
                                                           "chatter", "prot"))  # fmt: skip
@@ -204,64 +221,44 @@ def compare(on: dict, off: dict) -> str:
 def main(argv: Sequence[str] | None = None) -> None:
     args = common.parse_args(argv, __doc__, quick_help="64 x 64 x 16 grid", repeats=1,
                              markdown=False)  # fmt: skip
+    if args.child:
+        return child_main(json.loads(args.child))
     grid = QUICK if args.quick else DENSE
     cfg = make_config(grid)
     threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
     t_start = time.perf_counter()
-    print(f"# Periodic-orbit shortcut benchmark{' (--quick)' if args.quick else ''}\n")
+    print(f"# Exact engine on the dense M1 sweep{' (--quick)' if args.quick else ''}\n")
     print(common.host_note())
-    run_args, shape, n_cycles = exact.pair_grid(cfg)
-    n = len(run_args[0])
-    auto = cfg.chunk_size
-    base = base_engine(BASE_REV)
-    cases = [("exact, shortcut (max_period 4)", auto, 4, exact),
-             ("exact, shortcut (max_period 1, default)", auto, 1, exact),
-             ("exact, no shortcut", auto, 0, exact)]  # fmt: skip
-    if base is not None:
-        cases += [(f"exact before ({BASE_REV})", 4096, None, base),
-                  (f"exact before ({BASE_REV})", auto, None, base)]  # fmt: skip
-    walls, outs = [], []
-    for name, chunk, mp, engine in cases:
-        print(f"  {name}, chunk {chunk} ...", file=sys.stderr, flush=True)
-        w, out = timed_sweep(run_args, n_cycles, chunk, mp, engine)
-        walls.append(w)
-        outs.append(out)
+    n = int(np.prod(grid))
     print(f"  C reference, {threads} threads ...", file=sys.stderr, flush=True)
-    c_wall, c_line = c_reference(n, threads)
-    ref = walls[3] if base is not None else walls[2]  # the engine before, chunk 4096
+    c_before, c_line = c_reference(n, threads)
+    rows_l = legjax_rows(grid, cfg.chunk_size)
+    print("  C reference again ...", file=sys.stderr, flush=True)
+    c_after, _ = c_reference(n, threads)
+    c_wall = (c_before + c_after) / 2
     rows = [
-        [name, f"{chunk:,}", f"{w:.2f}", f"{n / w:.3g}", f"{ref / w:.2f}x",
-         f"{c_wall / w:.2f}x"]
-        for (name, chunk, _, _), w in zip(cases, walls, strict=True)
+        [name, f"{chunk:,}", f"{w['build']:.2f}", f"{w['first']:.2f}", f"{w['second']:.2f}",
+         f"{c_wall / w['first']:.2f}x", f"{c_wall / w['second']:.2f}x", agree]
+        for name, chunk, w, agree in rows_l
     ]  # fmt: skip
-    rows.append([f"C Euler dt 0.01, {threads} threads (ref.c c)", "-", f"{c_wall:.2f}",
-                 f"{n / c_wall:.3g}", f"{ref / c_wall:.2f}x", "1.00x"])  # fmt: skip
+    rows.append([f"C Euler dt 0.01, {threads} threads (ref.c c), before / after", "-", "-",
+                 f"{c_before:.2f} / {c_after:.2f}", "-", "1.00x", "1.00x", "-"])  # fmt: skip
     note = (
-        f"Grid {grid[0]} x {grid[1]} x {grid[2]} = {n:,} runs, {n_cycles} cycles static, lane "
-        f"compaction {'on' if n >= exact.COMPACT_MIN_RUNS else 'off'} (>= 2^18 runs). "
-        f"Shortcut vs no shortcut: {compare(outs[0], outs[2])}; max_period 1: "
-        f"{compare(outs[1], outs[2])}"
-        + (f"; no shortcut vs before: {compare(outs[2], outs[3])}" if base is not None else "")
-        + f". Target: >= {TARGET_RATIO:g}x the C reference. "
+        f"Grid {grid[0]} x {grid[1]} x {grid[2]} = {n:,} runs. Each legjax row is a fresh "
+        "process: inputs built (not in the calls), then two calls of run_chunks over the whole "
+        "grid, the first with every compilation. Ratios against the mean C wall "
+        f"({c_wall:.2f} s). Target: first call >= {TARGET_RATIO:g}x the C reference. "
         f"C: `{c_line}`"
     )
-    header = ["engine", "chunk", "wall [s]", "runs/s", "vs before (chunk 4096)", "vs C Euler"]
-    print(render("1. Dense M1 sweep", header, rows, note))
-    header = ["chunk", "first call [s]", "second call [s]", "runs/s (second)",
-              "vs C (first)", "vs C (second)"]  # fmt: skip
-    note = (
-        "Shortcut, default max_period, the same grid; the C wall is the one above. The "
-        "first call's wall includes compiling the compacted batch sizes."
-    )
-    print(
-        render(
-            "1b. Compiled once, called twice", header, warm_rows(run_args, n_cycles, c_wall), note
-        )
-    )
+    header = ["engine", "chunk", "inputs [s]", "first call [s]", "second call [s]",
+              "vs C (first)", "vs C (second)", "results vs default"]  # fmt: skip
+    print(render("1. Dense M1 sweep, fresh process per row", header, rows, note))
     print("  share (settled_batch) ...", file=sys.stderr, flush=True)
+    run_args, shape, n_cycles = exact.pair_grid(cfg)
     share = {}
     for mp in (4, 1):
-        share[mp], note = share_rows(settled(run_args, n_cycles, auto, mp), run_args, shape, auto)
+        share[mp], note = share_rows(settled(run_args, n_cycles, 65536, mp), run_args, shape,
+                                     cfg.chunk_size)  # fmt: skip
     rows = [[a[0], a[1], b[1]] for a, b in zip(share[4], share[1], strict=True)]
     header = ["quantity", "max_period 4", "max_period 1"]
     print(render("2. Runs the shortcut helps", header, rows, note))

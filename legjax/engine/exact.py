@@ -681,27 +681,29 @@ def window_cycles(t1: np.ndarray, transient: float, window: float) -> tuple[np.n
 def pair_rows(cfg) -> tuple[simulate.Rows, tuple[int, ...], int]:
     """The runs of a pair sweep for the exact engine, as ``(Rows of (x, prot, params, k_lo,
     k_hi), grid_shape, n_cycles)`` in the Euler grid's C order over ``(start, alpha, vbar,
-    ic)`` (``simulate.pair_rows``, whose couplings ``alpha[:, k, 0, 1]`` become ``a``); the
-    static cycle count comes from the shortest period, so it is the whole grid's."""
+    ic)`` (``simulate.pair_rows``: the same L2 starts, and its couplings ``alpha[:, k, 0, 1]``
+    as ``a``); the static cycle count comes from the shortest period, so it is the whole
+    grid's. Each chunk's rows are built from the grid axes directly (per-speed quantities once
+    per speed), not through the Euler grid's per-run coupling tensors."""
     dtype = np.dtype(cfg.dtype)
-    euler, shape = simulate.pair_rows(cfg)
-    vbar_v = np.asarray(cfg.vbar, np.float64)
-    _, k_hi_all = window_cycles(period(vbar_v, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient,
-                                cfg.window)  # fmt: skip
+    _, shape = simulate.pair_rows(cfg)
+    prot_of = np.array([s == "protraction" for s in cfg.starts])
+    alpha_v, vbar_v, x0_v = (np.asarray(v, np.float64) for v in (cfg.alpha, cfg.vbar, cfg.x0))
+    k_lo_v, k_hi_v = window_cycles(period(vbar_v, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient,
+                                   cfg.window)  # fmt: skip
+    ur_v = (vbar_v * cfg.vp).astype(dtype)
 
     def build(lo: int, hi: int):
-        state, sp = euler(lo, hi)
-        vbar = vbar_v[np.unravel_index(np.arange(lo, hi, dtype=np.int64), shape)[2]]
-        ur = vbar * cfg.vp
-        k_lo, k_hi = window_cycles(period(vbar, cfg.vp, cfg.iaep, cfg.ipep), cfg.transient,
-                                   cfg.window)  # fmt: skip
+        i_s, i_a, i_v, i_x = np.unravel_index(np.arange(lo, hi, dtype=np.int64), shape)
+        a = np.zeros((hi - lo, 3), dtype)
+        a[:, cfg.mechanism - 1] = alpha_v[i_a]
         params = ExactParams(
-            ur=ur.astype(dtype), a=np.ascontiguousarray(sp.alpha[:, :, 0, 1]).astype(dtype),
-            vp=cfg.vp, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c, max_events=cfg.max_events,
+            ur=ur_v[i_v], a=a, vp=cfg.vp, iaep=cfg.iaep, ipep=cfg.ipep, c=cfg.c,
+            max_events=cfg.max_events,
         )  # fmt: skip
-        return (state.x[:, 1].copy(), state.prot[:, 1].copy(), params, k_lo, k_hi)
+        return (x0_v[i_x].astype(dtype), prot_of[i_s], params, k_lo_v[i_v], k_hi_v[i_v])
 
-    return simulate.Rows(euler.n, build), shape, max(int(k_hi_all.max()) + 1, 0)
+    return simulate.Rows(math.prod(shape), build), shape, max(int(k_hi_v.max()) + 1, 0)
 
 
 def pair_grid(cfg) -> tuple[tuple, tuple[int, ...], int]:

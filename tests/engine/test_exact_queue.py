@@ -5,14 +5,16 @@ The queue feeds a batch's runs through a fixed buffer of lanes, each lane at its
 retiring a run once it is periodic or its window is over and refilling the lane with the next
 run. The per-run arithmetic is the full-width loop's, cycle for cycle, so the reference is the
 full-width loop itself (``lanes = 0``), bit for bit; the settling cycle is checked against a
-brute-force iteration of one run's cycles (``exact._cycle``) in Python."""
+brute-force iteration of one run's cycles (``exact._cycle``) in Python. The rows the queue
+is fed (``exact.pair_rows``) are checked against the Euler grid's runs."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from legjax import config
-from legjax.engine import exact
+from legjax.engine import exact, simulate
 
 # Weak (slow settling) to beyond-the-AEP couplings (M3 2.5: the Zeno cascade, chatter).
 ALPHAS = {1: [-2.0, -0.6, -2 / 256, 0.0], 3: [0.05, 0.3, 1.2, 2.5]}
@@ -92,3 +94,41 @@ def test_settling_cycle_is_the_first_repeated_start_state():
             expect.append(k_set)
     np.testing.assert_array_equal(settled, expect)
     assert (settled > 1).any() and (settled == -1).any()
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_rows_are_the_euler_grids_runs(dtype):
+    """``exact.pair_rows`` builds each chunk from the grid axes directly: its rows must be the
+    Euler grid's runs (``simulate.pair_grid``: L2's start, its mode, the coupling
+    ``alpha[:, k, 0, 1]``, ``u_r = vbar v_p`` in the engine's dtype) and its window cycles
+    ``window_cycles`` of each run's own period, for whole grids and a chunk that starts and
+    ends inside an axis. Catches a permuted axis, a value cast before (not after) the
+    product, and per-speed quantities indexed by the wrong axis."""
+    cfg = config.from_dict(
+        {
+            "network": {"mechanism": 2},
+            "sweep": {
+                "vbar": {"start": 0.2, "stop": 1.0, "num": 5},
+                "alpha": [0.1, 0.7, 1.3],
+                "ic": {"num": 7, "start": ["retraction", "protraction"]},
+            },
+            "integrate": {"method": "exact", "transient": 15.0, "window": 60.0,
+                          "dtype": dtype},
+        }
+    )  # fmt: skip
+    state, sp, shape = simulate.pair_grid(cfg)
+    rows, shape_x, n_cycles = exact.pair_rows(cfg)
+    assert shape_x == shape and rows.n == state.x.shape[0]
+    vbar = np.asarray(cfg.vbar, np.float64)[np.unravel_index(np.arange(rows.n), shape)[2]]
+    k_lo, k_hi = exact.window_cycles(exact.period(vbar, cfg.vp, cfg.iaep, cfg.ipep),
+                                     cfg.transient, cfg.window)  # fmt: skip
+    assert n_cycles == k_hi.max() + 1
+    for lo, hi in ((0, rows.n), (11, 96)):
+        x, prot, p, klo, khi = rows(lo, hi)
+        np.testing.assert_array_equal(x, state.x[lo:hi, 1])
+        np.testing.assert_array_equal(prot, state.prot[lo:hi, 1])
+        np.testing.assert_array_equal(p.a, sp.alpha[lo:hi, :, 0, 1])
+        np.testing.assert_array_equal(p.ur, (vbar[lo:hi] * cfg.vp).astype(dtype))
+        assert x.dtype == p.ur.dtype == p.a.dtype == np.dtype(dtype)
+        np.testing.assert_array_equal(klo, k_lo[lo:hi])
+        np.testing.assert_array_equal(khi, k_hi[lo:hi])

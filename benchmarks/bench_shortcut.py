@@ -120,12 +120,13 @@ def base_engine(rev: str):
 
 
 def child_main(spec: dict) -> None:
-    """One row in a fresh process: build the grid, then ``run_chunks`` on all of it twice
-    (the first call compiles); saves the results to ``spec["out"]`` and prints the walls."""
-    t0 = time.perf_counter()
-    args, _, n_cycles = exact.pair_grid(make_config(tuple(spec["grid"])))
-    build = time.perf_counter() - t0
+    """One row in a fresh process: build the grid's inputs (``pair_grid`` of that engine),
+    then ``run_chunks`` on all of it twice (the first call compiles); saves the results to
+    ``spec["out"]`` and prints the walls."""
     engine = exact if spec["rev"] is None else base_engine(spec["rev"])
+    t0 = time.perf_counter()
+    args, _, n_cycles = engine.pair_grid(make_config(tuple(spec["grid"])))  # its own inputs
+    build = time.perf_counter() - t0
     kw = {} if spec["max_period"] is None else {"max_period": spec["max_period"]}
     walls = []
     for _ in range(2):

@@ -508,9 +508,16 @@ def _queue(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, 
         fin = fin_all.at[src].get(mode="fill", fill_value=0)
         got = iin_all.at[src].get(mode="fill", fill_value=0)
         init = _fresh(fin[:, 0], got[:, 0] > 0, slots)
-        lane = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(new.reshape((w,) + (1,) * (a.ndim - 1)), a, b), init, c.ln
-        )
+        sel = lambda a, b: jnp.where(new.reshape((w,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        # Of the stored cycles only the start-state bits are reset (NaN never matches): the
+        # other slots are read only up to a match, and every slot up to it was pushed by the
+        # lane's own run. Each reset is an XLA fusion to compile (about 8 % of the program).
+        lane = c.ln._replace(
+            x=sel(init.x, c.ln.x), prot=sel(init.prot, c.ln.prot),
+            acc=tuple(jnp.where(new, 0, a) for a in c.ln.acc),
+            past=c.ln.past._replace(xbits=sel(init.past.xbits, c.ln.past.xbits)),
+            settled=jnp.where(new, -1, c.ln.settled), period=jnp.where(new, 0, c.ln.period),
+        )  # fmt: skip
         return _Queue(
             ln=lane, k=jnp.where(new, 0, c.k), r=jnp.where(new, idx, jnp.where(free, m, c.r)),
             fin=jnp.where(new[:, None], fin, c.fin), iin=jnp.where(new[:, None], got[:, 1:], c.iin),

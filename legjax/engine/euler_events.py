@@ -12,9 +12,9 @@ two increments ``d = fl(x + h) - x`` and ``d2`` of the next step are computed in
 they are equal the increment is constant until the leg leaves the binade, else only one step
 is taken in closed form. Then ``x_{j} = x + j d`` exactly (every term is a multiple of ``u``
 below ``2^(e+1)``), and the threshold tests are monotone in j, so the first step at which a
-leg meets its threshold or leaves its binade follows from one division, checked with the
-exact positions (a float quotient is off by at most one: an estimate that fails the check is
-lowered by one, which always passes).
+leg meets its threshold or leaves its binade is a floor or ceil of one quotient; the float
+quotient is lowered by a bound on its rounding error (``_below``), so a jump is never too
+long (at worst one step short, and the next iteration takes that step).
 
 One iteration of the loop (vectorised over the runs of a batch) jumps every leg of a run over
 the ``k`` steps in which nothing happens to any of them (no switch, no change of the sender's

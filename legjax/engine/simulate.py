@@ -301,11 +301,12 @@ def run_batch(
     return jax.tree_util.tree_map(last, res)
 
 
-# Event-to-event Euler pays above this mean number of steps per sender cycle. Measured
-# (M1 pairs, 2,000 runs, vbar in [0.1, 1], 2 loaded cores, scan / events wall): 0.62x at
-# dt 0.01 (about 1,100 steps per cycle), 0.95x at 0.005 (2,200), 1.15x at 0.004 (2,800),
-# 2.1x at 0.002 and 3.9x at 0.001 (11,000).
-EVENTS_MIN_CYCLE_STEPS = 3000
+# Event-to-event Euler pays above this mean number of steps per sender cycle (events_pay's
+# formula). Measured (M1 pairs, 2,000 runs, 20 vbar in [0.1, 1], 2 loaded cores, scan /
+# events wall): 0.62-0.67x at dt 0.01 (745 steps per cycle), 0.95x at 0.005 (1,490),
+# 1.15-1.33x at 0.004 (1,862), 1.87x at 0.0025 (2,980), 2.1-2.4x at 0.002 (3,725) and 3.9x
+# at 0.001 (7,449).
+EVENTS_MIN_CYCLE_STEPS = 1700
 
 
 def events_pay(cfg) -> bool:

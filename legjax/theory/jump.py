@@ -12,9 +12,10 @@ after j of them is the closed form x* + s^j (y - x*) (y + j t for s = 1).
 
 Where the states can be: for s > 0 the orbit moves monotonically (towards or away from the
 fixed point x* = t / (1 - s), or by t a cycle), so its states lie in the hull of the first
-and the last; for -1 < s < 0 they alternate sides of x* and shrink, so they lie in the ball
-around x* through the first. Larger |s| with s < 0, and s = 0 (the next state is fixed:
-"finite" at once), are not skipped.
+and the last. s <= 0 is not skipped: s = 0 makes the next state fixed ("finite" at once),
+and no path with s < 0 was even tried in any of 316 chart cells scanned for it (M1, M2, M3
+and mixed), so that case (alternating states, roots monotone only per parity) is left to
+the cycles that are run rather than kept as code no chart exercises.
 
 The probe's status tests must say "go on" in every skipped cycle, as they would when run.
 They are decided on lower bounds at x (the probe's delta, a max over the piece's ends of an
@@ -34,7 +35,9 @@ Everything is decided in guarded floats (``cycle.Fl``: the exact answer or ``Und
 on enclosures of the exact state at x and of the exact s, t and forms. An ``Undecided`` or a
 failed test skips nothing: the probe runs those cycles as before. So the probe's result
 (ends, status, cycle count, the forms that end it) is the one iterating gives; how many
-cycles to try is only predicted in plain floats, then verified.
+cycles to try is only predicted in plain floats, then verified. One exception: a skip takes
+fewer exact decisions, so a walk at the edge of ``cycle.EXACT_BUDGET`` can finish guarded
+where iterating ran out of budget and fell back to the plain float walk (docs/chart.md).
 """
 
 from __future__ import annotations
@@ -132,10 +135,6 @@ def _hull(s: Fl, t: Fl, ends: tuple[Fl, Fl], m: int):
         xs = t / (1 - s)
         k = _pow(s, m - 1)
         last = [xs + k * (y - xs) for y in ends]
-    elif s < 0 and s > -1:
-        xs = t / (1 - s)
-        r = fmax(abs(ends[0] - xs), abs(ends[1] - xs))
-        return xs - r, xs + r
     else:
         return None
     ys = (*ends, *last)
@@ -201,7 +200,7 @@ def skippable(shadow, key, y: Fl, past: tuple[Fl, ...], run: int, m_max: int,
         m = shadow.cycle(*key)[0]
         shadow.rounded[key] = (_fl(m.a), _fl(m.b))
     t, s = shadow.rounded[key]
-    if s.v == 0.0:
+    if s.v <= 0.0:  # not handled (module docstring); an s > 0 within its bound is Undecided
         return 0
     # plain-float screen first (most tries fail at once: a finite piece, an orbit leaving
     # the path at the next cycle): no arrays built for them

@@ -327,6 +327,9 @@ def _may_be_zero(d) -> bool:
     return d != math.inf and not d.v > _SAFETY * d.e
 
 
+_SKIPPED = object()  # the onset time of a cycle skipped in closed form (``_skip``)
+
+
 def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=None):
     """The piece to the right of ``x`` and the form that ends it (``Oracle.hi_form``).
     shadow: the guarded walk's ``_Shadow`` (exact ties and zero tests), None otherwise."""
@@ -420,6 +423,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
     chat = out is not None and any(o.chatter for o in out.onsets)
 
     def same_time(i: int) -> bool:  # the onset of cycle i is that of the last cycle
+        if times[i] is _SKIPPED:
+            return chain.time(i) == chain.time(len(times) - 1)
         d = _delta((times[i], 0), (times[-1], 0), orc.lo, orc.hi)
         return equal(d, lambda: chain.time(i) == chain.time(len(times) - 1))
 
@@ -466,22 +471,24 @@ def _skip(
     _skipped_roots(chain, orc, states, key, k0, m)
     seqs.extend([out.labels] * m)
     onsets_hist.extend([len(out.onsets)] * m)
-    times.extend([None] * m)  # read only for "finite", which no skipped cycle reaches
+    # no onset-time form is built for a skipped cycle; phase_l's walk back, should it reach
+    # one, decides it on the chain's exact times (as iterating's fallback does)
+    times.extend([_SKIPPED if len(out.onsets) == 1 else None] * m)
     return m
 
 
 def _skipped_roots(chain: _Chain, orc: Oracle, states, key, k0: int, m: int) -> None:
     """Extend the oracle's trace over the m skipped cycles k0.. and let their comparisons
-    move the piece's ends. On one path the root (in x0) of each comparison is monotone in
-    the cycle (within each parity for s < 0; ``jump``), so the roots that can end the piece
-    are those of the first and the last skipped cycle (the first two and the last two for
-    s < 0): those comparisons are decided by the oracle itself (in floats, or exactly when
+    move the piece's ends. On one path with s > 0 (the only one skipped; ``jump``) the root
+    (in x0) of each comparison is monotone in the cycle, so the roots that can end the piece
+    are those of the first and the last skipped cycle: those comparisons are decided by the
+    oracle itself (in floats, or exactly when
     too close to call), with the ordinals and prefixes they have in the iteration; the
     others only extend the trace, as do comparisons that do not depend on the state (d = 0:
     no root, the recorded sign)."""
     signs, prot = key[1], key[0]
     forms = jump.path_forms(chain.shadow, key)[0]
-    ends = {0, m - 1} if chain.shadow.rounded[key][1].v > 0 else {0, 1, m - 2, m - 1}
+    ends = {0, m - 1}
     for i in range(m):
         if i not in ends:
             orc.trace.extend(signs)

@@ -65,7 +65,7 @@ def test_fig4b_like_grid_equals_baseline_run_by_run():
         state, params, _ = simulate.pair_grid(cfg)
         out = _runs(state.x[:, 1], state.prot[:, 1], params.dxp, params.dxr,
                     params.alpha[:, mechanism - 1, 0, 1], mechanism, cfg.n_transient,
-                    cfg.n_window, scan=mechanism == 1)  # fmt: skip
+                    cfg.n_window, scan=True)  # fmt: skip
         _assert_same(*out, cfg.n_transient)
         assert out[2]["cycles"].sum() > 100  # the runs really cycle
         assert (alpha != 2.5) or out[2]["chatter"].sum() > 0
@@ -82,7 +82,7 @@ def test_exact_landings_on_zero_binade_edges_and_thresholds():
     prot0 = np.repeat([False, True, False, True], len(starts))
     dxr = np.repeat([-(2.0**-8), -(2.0**-8), -(2.0**-7), -0.3 * 2.0**-7], len(starts))
     for mechanism, alpha in ((1, -0.6), (2, 0.25)):
-        out = _runs(x0, prot0, 2.0**-7, dxr, alpha, mechanism, 1000, 2345)
+        out = _runs(x0, prot0, 2.0**-7, dxr, alpha, mechanism, 1000, 2345, scan=True)
         _assert_same(*out, 1000)
     # the sender really lands on 0 and on IAEP: -1 + k 2^-7 is exact
     assert -1.0 + 128 * 2.0**-7 == 0.0 and -1.0 + 256 * 2.0**-7 == 1.0
@@ -96,7 +96,7 @@ def test_rounding_tie_increment():
     dxp = (2 * round(0.01 * 2.0**53) + 1) * 2.0**-54
     assert (dxp * 2.0**53) % 1 == 0.5  # a tie in [0.5, 1), checked in exact binary arithmetic
     x0 = np.linspace(-1, 1, 16) + 2.0**-40
-    out = _runs(x0, np.arange(16) % 2 == 0, dxp, -0.0061, -0.6, 1, 700, 3000)
+    out = _runs(x0, np.arange(16) % 2 == 0, dxp, -0.0061, -0.6, 1, 700, 3000, scan=True)
     _assert_same(*out, 700)
     # what the tie does step by step: two successive increments from an odd multiple differ
     x = 0.5 + 2.0**-53
@@ -110,7 +110,9 @@ def test_float32_and_window_from_step_0():
     equal to the scan and the baseline run by run."""
     x0 = np.linspace(-1, 1, 12)
     dxr = np.repeat([-0.0025, -0.0071, -0.01], 4).astype(np.float32)
-    out = _runs(x0, np.arange(12) % 2 == 1, np.float32(0.01), dxr, -0.6, 1, 0, 2500, "float32")
+    out = _runs(
+        x0, np.arange(12) % 2 == 1, np.float32(0.01), dxr, -0.6, 1, 0, 2500, "float32", scan=True
+    )
     _assert_same(*out, 0, atol=1e-6)  # float32 phases: the baseline's float32 cos / sin
 
 
@@ -128,18 +130,18 @@ def test_applies_only_to_pairs_it_is_exact_for(pattern, legs, ref, ok):
 
 
 def test_small_dt_sweeps_go_from_event_to_event_with_the_scans_results(monkeypatch):
-    """Bug class: the sweep's choice of path. At dt 0.002 (about 2,900 steps per sender cycle
-    at the speeds below, where the event path measured 2x the scan) a pair sweep must take
-    the event path, at the paper's dt 0.01 (about 870 steps) the scan; either way its cube
-    is the scan's, run by run (expected values: ``simulate.run_chunks``, the step-by-step
-    scan). ``run_pair`` is wrapped to see which path was traced; the window is unusual so
-    that no kernel compiled by another test is reused."""
+    """Bug class: the sweep's choice of path. At dt 0.001 (6,074 steps per sender cycle at the
+    speeds below, 2 (1 + mean(1/vbar)) / dt; the event path measured 3.9x the scan there) a
+    pair sweep must take the event path, at the paper's dt 0.01 (607 steps) the scan; either
+    way its cube is the scan's, run by run (expected values: ``simulate.run_chunks``, the
+    step-by-step scan). ``run_pair`` is wrapped to see which path was traced; the window is
+    unusual so that no kernel compiled by another test is reused."""
     from legjax import sweep
 
     seen = []
     real = euler_events.run_pair
     monkeypatch.setattr(euler_events, "run_pair", lambda *a, **k: seen.append(1) or real(*a, **k))
-    for dt, chosen in ((0.002, True), (0.01, False)):
+    for dt, chosen in ((0.001, True), (0.01, False)):
         cfg = small_cfg(integrate={"dt": dt, "transient": 10.0, "window": 23.7})
         assert simulate.events_pay(cfg) is chosen
         seen.clear()

@@ -264,16 +264,69 @@ def test_verified_skips_hold_under_brute_force(s, t, f, lo, width, m):
         assert all(abs(ys[i + 1] - ys[i + 1 - p]) > tol for p in jump.PERIODS)
 
 
-def test_verified_skips_fire_on_both_signs_of_the_slope():
-    """The brute-force test above is not vacuous: a contraction towards a fixed point inside
-    the interval is proved for many cycles with s > 0, s < 0 and s = 1 (a drift), and a
-    path the orbit leaves is refused (computed by hand: from 0.5 the drift by 0.1 reaches
-    0.95 after 4.5 cycles, so 5 cycles start inside (0.5 .. 0.9) and the 6th would not)."""
+def test_verified_skips_fire_and_refuse_where_they_should():
+    """The brute-force tests are not vacuous: a contraction towards a fixed point inside the
+    interval is proved for many cycles with s > 0 and s = 1 (a drift); s < 0 is never
+    skipped (not handled: ``jump``'s docstring); a path the orbit leaves is refused
+    (computed by hand: from 0.5 the drift by 0.1 reaches 0.95 after 4.5 cycles, so 5 cycles
+    start inside (0.5 .. 0.9) and the 6th would not)."""
     from legjax.theory import jump
 
     forms = ((Fl(1.0), Fl(1.0), 1), (Fl(1.0), Fl(-1.0), 1))  # -1 < y < 1
-    for s in (0.9, -0.9):
-        assert jump._verified(Fl(s), Fl(0.0), Fl(0.5), (), 8, forms, 40, 1e-6)
+    assert jump._verified(Fl(0.9), Fl(0.0), Fl(0.5), (), 8, forms, 40, 1e-6)
+    assert not jump._verified(Fl(-0.9), Fl(0.0), Fl(0.5), (), 8, forms, 40, 1e-6)
     edge = ((Fl(1.0), Fl(1.0), 1), (Fl(0.95), Fl(-1.0), 1))  # -1 < y < 0.95
     assert jump._verified(Fl(1.0), Fl(0.1), Fl(0.5), (), 8, edge, 5, 1e-6)
     assert not jump._verified(Fl(1.0), Fl(0.1), Fl(0.5), (), 8, edge, 6, 1e-6)
+
+
+def test_verified_skips_with_a_short_path_hold_against_states_before_it():
+    """``jump._verified`` with the look-back the probe really uses (``run`` = 1-3 cycles on
+    the path, ``jump.RUN`` = 1): the period tests of the first skipped cycles reach back
+    before the path, to the probe's own earlier states, given here at random and half of
+    them within 3 tol of a coming state (a near-return the probe would call periodic).
+    Brute force in rationals, cycle by cycle (the states before the path as given), must
+    confirm every claim. Catches a look-back index off by one and the look-back skipped;
+    the count asserts that claims with a look-back were really made (seeded)."""
+    import random
+
+    from legjax.theory import jump
+
+    rng, tol, claims, looked_back = random.Random(0), 1e-3, 0, 0
+    for _ in range(3000):
+        s = rng.choice([1.0, rng.uniform(0.05, 0.999)])
+        t, lo, width = rng.uniform(-0.1, 0.1), rng.uniform(-2.5, 0), rng.uniform(0.01, 3)
+        hi, y = lo + width, lo + rng.uniform(0.01, 0.99) * width
+        run, m, npast = rng.randint(1, 3), rng.randint(2, 40), rng.randint(0, 7)
+        S, T = F(s), F(t)
+        path = [F(y)]
+        for _ in range(run):
+            path.insert(0, (path[0] - T) / S)  # states on the path, oldest first
+        before = []
+        for _ in range(8):
+            if rng.random() < 0.5:
+                before.insert(0, F(rng.uniform(lo, hi)))
+            else:
+                fut = F(y)
+                for _ in range(rng.randint(1, m)):
+                    fut = S * fut + T
+                before.insert(0, fut + F(rng.choice([1, -1]) * rng.uniform(0, 3 * tol)))
+        hist = [F(float(v)) for v in (before + path)[-(npast + 1) :]]  # as the probe rounds
+        past = tuple(Fl(float(v)) for v in reversed(hist[:-1]))
+        forms = ((Fl(-lo), Fl(1.0), 1), (Fl(hi), Fl(-1.0), 1))
+        try:
+            if not jump._verified(Fl(s), Fl(t), Fl(y), past, run, forms, m, tol):
+                continue
+        except Undecided:
+            continue
+        claims += 1
+        looked_back += npast > run
+        ys = list(hist)
+        for _ in range(m):
+            ys.append(S * ys[-1] + T)
+        for i in range(len(hist) - 1, len(hist) - 1 + m):
+            assert F(lo) < ys[i] < F(hi)
+            assert abs(ys[i + 1] - ys[i]) > tol
+            assert all(abs(ys[i + 1] - ys[i + 1 - p]) > tol for p in jump.PERIODS
+                       if i + 1 - p >= 0)  # fmt: skip
+    assert claims > 300 and looked_back > 100, (claims, looked_back)

@@ -63,6 +63,11 @@ EXECUTORS = ("local", "dask")
 # 49-84 s for the dense M1 sweep in 466,033-run chunks against 19-27 s in 1,024-16,384,
 # docs/performance.md), and progress and resume work per chunk.
 AUTO_CHUNK_MAX = 16384
+# The exact pair engine's run queue holds 1,024 lanes per device whatever the chunk, so a
+# bigger chunk only spreads its per-chunk costs (one call, its inputs, the refills) over more
+# runs: the dense M1 sweep's second call took 1.32 s in chunks of 65,536 against 2.35 s in
+# 16,384 (first call 3.24 vs 3.70 s; quiet machine, benchmarks/bench_shortcut.py).
+AUTO_CHUNK_MAX_EXACT_PAIR = 65536
 # Euler resolution: every phase a run passes through (protraction D/v_p, retraction
 # D/(vbar v_p), the M2 window c IAEP/|v_r|) must last at least this many steps of dt
 # (docs/config.md). 5 refuses dt = 0.5 with the paper's D = 2, v_p = 1, and keeps the paper's
@@ -244,7 +249,7 @@ def from_dict(data: dict, *, user: dict | None = None) -> Config:
     path = full["output"]["path"]
     if not isinstance(path, str) or not path:
         raise ConfigError(f"output.path must be a non-empty string, got {path!r}")
-    run = _run(full["run"], network)
+    run = _run(full["run"], network, integ["method"])
     return Config(
         **model, preset=preset, mechanism=int(mechanism), vbar=vbar, alpha=alpha, x0=x0,
         starts=tuple(starts), **integ, **red, path=path, data=full, network=network, **run,
@@ -355,14 +360,16 @@ def _reduce(red: dict, network) -> dict:
     return {"bin_width": bin_width, "cluster_tol": cluster_tol, "cluster_min_size": cluster_min}
 
 
-def _run(run: dict, network) -> dict:
-    """``[run]``: memory budget, chunk size ("auto": from the budget), executor."""
+def _run(run: dict, network, method: str = "euler") -> dict:
+    """``[run]``: memory budget, chunk size ("auto": from the budget, at most
+    ``AUTO_CHUNK_MAX``, ``AUTO_CHUNK_MAX_EXACT_PAIR`` for exact pairs), executor."""
     max_memory = _bytes("run.max_memory", run["max_memory"])
     chunk = run["chunk_size"]
     if chunk == "auto":
         legs = 2 if network is None else len(network.legs)
         channels = 3 if network is None else 5
-        chunk = max(1, min(AUTO_CHUNK_MAX, max_memory // bytes_per_run(legs, channels)))
+        cap = AUTO_CHUNK_MAX_EXACT_PAIR if network is None and method == "exact" else AUTO_CHUNK_MAX
+        chunk = max(1, min(cap, max_memory // bytes_per_run(legs, channels)))
     elif isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ConfigError(
             f'run.chunk_size must be "auto" or an integer >= 1 (runs per chunk), got {chunk!r}'

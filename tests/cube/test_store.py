@@ -154,6 +154,12 @@ def test_auto_chunk_size_follows_max_memory():
     assert large.chunk_size == config.AUTO_CHUNK_MAX < 2**30 // per_run  # capped
     net = config.from_dict({"network": {"preset": "hexapod"}, "run": {"max_memory": "8MiB"}})
     assert net.chunk_size == 8 * 2**20 // config.bytes_per_run(6, 5) < small.chunk_size
+    # exact pairs are capped higher (their run queue gains from bigger chunks), by memory too
+    exact = {"integrate": {"method": "exact"}}
+    large_exact = config.from_dict({**exact, "run": {"max_memory": "1GiB"}})
+    assert large_exact.chunk_size == config.AUTO_CHUNK_MAX_EXACT_PAIR < 2**30 // per_run
+    small_exact = config.from_dict({**exact, "run": {"max_memory": "8MiB"}})
+    assert small_exact.chunk_size == small.chunk_size
 
 
 def test_same_config_same_cube_and_provenance():

@@ -37,6 +37,22 @@ def small_cfg(**sections):
     return config.from_dict(base)
 
 
+def exact_pair_cfg(mechanism: int, alpha, vbar=(0.1, 0.3, 0.55, 0.8, 1.0), window=60.0):
+    """A small exact pair config from t = 0, both starts, 9 ICs equally spaced over
+    [IPEP, IAEP] (the end points included: the knife edges of ``docs/exact.md``)."""
+    return config.from_dict(
+        {
+            "network": {"mechanism": mechanism},
+            "sweep": {
+                "vbar": list(vbar),
+                "alpha": [float(a) for a in alpha],
+                "ic": {"num": 9, "start": ["retraction", "protraction"]},
+            },
+            "integrate": {"method": "exact", "transient": 0.0, "window": window},
+        }
+    )
+
+
 def ref_pair_inputs(cfg) -> dict:
     """The numpy baseline's own inputs for a pair config (``reference.pair_grid_inputs``, from
     the config's numbers, not from ``simulate.pair_grid``: a grid-building bug on either side

@@ -12,27 +12,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import exact_pair_cfg
 
 from legjax import config
 from legjax.engine import exact, simulate
 
 # Weak (slow settling) to beyond-the-AEP couplings (M3 2.5: the Zeno cascade, chatter).
 ALPHAS = {1: [-2.0, -0.6, -2 / 256, 0.0], 3: [0.05, 0.3, 1.2, 2.5]}
-
-
-def cfg_for(mechanism: int, alpha, vbar, window=40.0):
-    """A small exact config from t = 0, both starts, 9 ICs over [IPEP, IAEP] (ends included)."""
-    return config.from_dict(
-        {
-            "network": {"mechanism": mechanism},
-            "sweep": {
-                "vbar": list(vbar),
-                "alpha": [float(a) for a in alpha],
-                "ic": {"num": 9, "start": ["retraction", "protraction"]},
-            },
-            "integrate": {"method": "exact", "transient": 0.0, "window": window},
-        }
-    )
 
 
 def results(args, n_cycles: int, max_period: int, lanes: int):
@@ -52,7 +38,10 @@ def test_queue_equals_the_full_width_loop_bit_for_bit():
     wrong run or not reset (cycle counter, sums, stored cycles), a result scattered to the
     wrong run, a run retired twice or with its periodic rest (``_fill``) added twice or
     never, and a queue that stops before its last runs."""
-    grids = [exact.pair_grid(cfg_for(m, ALPHAS[m], vbar=(0.3, 0.55, 1.0))) for m in (1, 3)]
+    grids = [
+        exact.pair_grid(exact_pair_cfg(m, ALPHAS[m], vbar=(0.3, 0.55, 1.0), window=40.0))
+        for m in (1, 3)
+    ]
     assert grids[0][2] == grids[1][2]  # the same speeds: one static cycle count
     args = jax.tree_util.tree_map(lambda *a: np.concatenate(a), grids[0][0], grids[1][0])
     n_cycles = grids[0][2]
@@ -72,7 +61,7 @@ def test_settling_cycle_is_the_first_repeated_start_state():
     iteration of ``exact._cycle`` run by run finds it (an uncoupled cycle ending in its exact
     start state, ``exact._events``' snapping, mirrored here). Catches an off-by-one in the test
     made at the end of each cycle (settling a cycle early or late, or past ``k_hi``)."""
-    cfg = cfg_for(1, [-1.2, -0.3, -2 / 256], vbar=(0.3, 1.0))
+    cfg = exact_pair_cfg(1, [-1.2, -0.3, -2 / 256], vbar=(0.3, 1.0), window=40.0)
     args, _, n_cycles = exact.pair_grid(cfg)
     pick = np.arange(0, len(args[0]), 5)
     args = jax.tree_util.tree_map(lambda a: np.asarray(a)[pick], args)

@@ -11,6 +11,7 @@ import functools
 import jax
 import numpy as np
 import pytest
+from conftest import exact_pair_cfg
 
 from legjax import config
 from legjax.cube import reduce
@@ -24,22 +25,6 @@ ALPHAS = {
     2: [0.05, 0.25, 0.6, 1.0, 1.5, 2.5],
     3: [0.05, 0.3, 0.5, 1.2, 1.9, 2.5],  # 0.05, 0.3: M3's slow regions; 1.2: region III
 }
-
-
-def cfg_for(mechanism: int, alpha, vbar=(0.1, 0.3, 0.55, 0.8, 1.0), window=60.0):
-    """A small exact config from t = 0, both starts, ICs equally spaced over
-    [IPEP, IAEP] (the end points included: the knife edges of ``docs/exact.md``)."""
-    return config.from_dict(
-        {
-            "network": {"mechanism": mechanism},
-            "sweep": {
-                "vbar": list(vbar),
-                "alpha": [float(a) for a in alpha],
-                "ic": {"num": 9, "start": ["retraction", "protraction"]},
-            },
-            "integrate": {"method": "exact", "transient": 0.0, "window": window},
-        }
-    )
 
 
 @functools.cache
@@ -85,7 +70,7 @@ def test_shortcut_leaves_the_event_loop_results_unchanged(mechanism):
     snapped "uncoupled" cycle that was not one (alpha = 0 from the IPEP, where rounding puts
     a second onset just before T1: snapping it made every window cycle undefined). The
     shortcut must also be taken, inside the window, for most runs (M3: some)."""
-    cfg = cfg_for(mechanism, ALPHAS[mechanism])
+    cfg = exact_pair_cfg(mechanism, ALPHAS[mechanism])
     args, _, n_cycles = exact.pair_grid(cfg)
     off = exact.run_chunks(args, n_cycles, chunk_size=4096, max_period=0)
     on, settled = with_shortcut(args, n_cycles)
@@ -101,7 +86,7 @@ def test_replay_counted_from_the_right_cycle():
     cycle. A replay that began a cycle early or late, or replayed the cycle before the
     repeating one (an off-by-one in the stored period), shifts the phases or counts of the
     windows that start next to the settling cycle."""
-    cfg = cfg_for(1, [-1.6, -0.6, -0.2, -0.05], vbar=(0.8, 1.0))
+    cfg = exact_pair_cfg(1, [-1.6, -0.6, -0.2, -0.05], vbar=(0.8, 1.0))
     args, _, n_cycles = exact.pair_grid(cfg)
     reps = 8
     k_lo = np.repeat(np.arange(1, reps + 1, dtype=np.int32), len(args[0]))
@@ -176,7 +161,7 @@ def test_shortcut_keeps_the_exact_branch_at_a_tie():
     phase 0, resultant 1 (closed form). The float loop ends cycle 0 four ulps off and takes
     another branch in cycle 1 (phase 0.136); the shortcut, which ends that uncoupled cycle in
     its exact start state, must give the exact answer."""
-    cfg = cfg_for(2, [1.9], vbar=[0.1], window=200.0)
+    cfg = exact_pair_cfg(2, [1.9], vbar=[0.1], window=200.0)
     args, shape, n_cycles = exact.pair_grid(cfg)
     on, _ = with_shortcut(args, n_cycles)
     i = int(np.ravel_multi_index((1, 0, 0, 0), shape))  # protraction start, x0 = IPEP

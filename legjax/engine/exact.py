@@ -578,12 +578,7 @@ def _loop(x, prot, p: ExactParams, k_lo, k_hi, n_cycles: int, max_period: int, c
     dtype = x.dtype
     g = jax.vmap(lambda q: _segments(q, dtype))(p)
     n_runs = x.shape[0]
-    zi, zf, no = jnp.zeros_like(k_hi), jnp.zeros_like(x), jnp.zeros_like(prot)
-    slots = max(max_period, 1)
-    nan_bits = jnp.full((n_runs, slots), _bits(jnp.asarray(jnp.nan, dtype)))  # never matches
-    zs = lambda a: jnp.zeros((n_runs, slots), a.dtype)  # noqa: E731
-    past = _Past(nan_bits, zs(no), zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf))
-    ln = _Lanes(x, prot, (zf, zf, zi, zi, zi, zi, zi), past, zi - 1, zi)
+    ln = _fresh(x, prot, max(max_period, 1))
     n = jnp.minimum(jnp.max(k_hi, initial=-1) + 1, n_cycles)
     # Each compacted size is another copy of the event loop to compile (seconds each), so
     # only grids large enough to repay it compact (``run_chunks``).

@@ -280,13 +280,9 @@ MIN_LANES = 64  # smallest compacted batch of the event loop (``_cascade``)
 LANES = 1024
 
 
-class _Past(NamedTuple):
-    """Stored cycles of every run, ``(runs, P)`` leaves, slot ``j`` the cycle ``j + 1``
-    cycles back: its start state (``xbits``: the bits of ``x``, so that -0.0 and 0.0
-    differ), its end state and what the statistics take from it."""
+class _Out(NamedTuple):
+    """What the statistics take from one cycle of every run of a batch (``_loop``)."""
 
-    xbits: jax.Array
-    prot: jax.Array
     x_end: jax.Array
     prot_end: jax.Array
     onsets: jax.Array
@@ -294,6 +290,16 @@ class _Past(NamedTuple):
     defined: jax.Array
     cos: jax.Array
     sin: jax.Array
+
+
+class _Past(NamedTuple):
+    """Stored cycles of every run, ``(runs, P)`` leaves, slot ``j`` the cycle ``j + 1``
+    cycles back: its start state (``xbits``: the bits of ``x``, so that -0.0 and 0.0
+    differ) and the cycle's ``_Out`` (its end state and what the statistics take)."""
+
+    xbits: jax.Array
+    prot: jax.Array
+    out: _Out
 
 
 def _bits(x):
@@ -314,18 +320,6 @@ def _replay(x, prot, past: _Past):
     for j in reversed(range(past.xbits.shape[1])):  # the most recent match wins
         period = jnp.where(match[:, j], j + 1, period)
     return period
-
-
-class _Out(NamedTuple):
-    """What the statistics take from one cycle of every run of a batch (``_loop``)."""
-
-    x_end: jax.Array
-    prot_end: jax.Array
-    onsets: jax.Array
-    chatter: jax.Array
-    defined: jax.Array
-    cos: jax.Array
-    sin: jax.Array
 
 
 class _Lanes(NamedTuple):
@@ -380,7 +374,7 @@ def _step(k, ln: _Lanes, p: ExactParams, g: _Seg, k_lo, k_hi, n, mask, max_perio
     prot = jnp.where(run, cur.prot_end, ln.prot)
     past, settled, period = ln.past, ln.settled, ln.period
     if max_period:
-        new = _Past(_bits(ln.x), ln.prot, *cur)
+        new = _Past(_bits(ln.x), ln.prot, cur)
         shifted = jax.tree_util.tree_map(
             lambda a, v: jnp.concatenate([v[:, None], a[:, :-1]], axis=1), past, new
         )
@@ -436,7 +430,7 @@ def _fill(ln: _Lanes, k_lo, k_hi, max_period: int) -> _Lanes:
     x, prot = ln.x, ln.prot
     last = jnp.mod(hi, per)  # residue repeated at k_hi
     for j in range(max_period):
-        e = jax.tree_util.tree_map(lambda a, j=j: a[:, j], ln.past)
+        e = jax.tree_util.tree_map(lambda a, j=j: a[:, j], ln.past.out)
         i = per - 1 - j  # residue of slot j
         use = frozen & (j < per)
         cnt = jnp.where(use, jnp.maximum((hi - i) // per - (lo - 1 - i) // per, 0), 0)
@@ -470,7 +464,7 @@ def _fresh(x, prot, slots: int) -> _Lanes:
     zi, zf, no = jnp.zeros(x.shape, jnp.int32), jnp.zeros_like(x), jnp.zeros_like(prot)
     nan_bits = jnp.full((x.shape[0], slots), _bits(jnp.asarray(jnp.nan, x.dtype)))  # no match
     zs = lambda a: jnp.zeros((x.shape[0], slots), a.dtype)  # noqa: E731
-    past = _Past(nan_bits, zs(no), zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf))
+    past = _Past(nan_bits, zs(no), _Out(zs(zf), zs(no), zs(zi), zs(zi), zs(no), zs(zf), zs(zf)))
     return _Lanes(x, prot, (zf, zf, zi, zi, zi, zi, zi), past, zi - 1, zi)
 
 

@@ -110,7 +110,7 @@ def test_replay_finds_the_period_bit_for_bit():
         jnp = jax.numpy
         xs = jnp.asarray([0.25, 0.0, 0.75, 0.25])
         prots = jnp.asarray([False, True, False, False])
-        past = exact._Past(exact._bits(xs)[None], prots[None], *([None] * 7))
+        past = exact._Past(exact._bits(xs)[None], prots[None], None)
         x = jnp.asarray([0.25, 0.0, 0.75, np.nextafter(0.25, 1), 0.25, -0.0])
         prot = jnp.asarray([False, True, False, False, True, True])
         got = exact._replay(
@@ -190,13 +190,13 @@ def test_fill_counts_each_residue_of_the_period():
     n, slots = len(cases), 4
     K, per, k_lo, k_hi = (np.array(c, np.int32) for c in zip(*cases, strict=True))
     defined = rng.random((n, slots)) < 0.8
-    past = exact._Past(
-        xbits=np.zeros((n, slots), np.int64), prot=np.zeros((n, slots), bool),
+    stored = exact._Out(
         x_end=rng.uniform(-1, 1, (n, slots)), prot_end=rng.random((n, slots)) < 0.5,
         onsets=rng.integers(0, 3, (n, slots)).astype(np.int32),
         chatter=rng.integers(0, 2, (n, slots)).astype(np.int32), defined=defined,
         cos=rng.uniform(-1, 1, (n, slots)), sin=rng.uniform(-1, 1, (n, slots)),
     )  # fmt: skip
+    past = exact._Past(np.zeros((n, slots), np.int64), np.zeros((n, slots), bool), stored)
     acc0 = (rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), *(np.full(n, 2, np.int32),) * 5)
     ln = exact._Lanes(np.zeros(n), np.zeros(n, bool), acc0, past, K, per)
     with jax.enable_x64(True):
@@ -207,18 +207,18 @@ def test_fill_counts_each_residue_of_the_period():
         x_end = None
         for k in range(K[r], k_hi[r] + 1):
             j = per[r] - 1 - (k - K[r]) % per[r]
-            x_end = (past.x_end[r, j], past.prot_end[r, j])
+            x_end = (stored.x_end[r, j], stored.prot_end[r, j])
             if k < k_lo[r]:
                 continue
-            if past.defined[r, j]:
-                want[0] += past.cos[r, j]
-                want[1] += past.sin[r, j]
+            if stored.defined[r, j]:
+                want[0] += stored.cos[r, j]
+                want[1] += stored.sin[r, j]
                 want[2] += 1
             else:
                 want[3] += 1
             want[4] += 1
-            want[5] += past.onsets[r, j]
-            want[6] += past.chatter[r, j]
+            want[5] += stored.onsets[r, j]
+            want[6] += stored.chatter[r, j]
         np.testing.assert_allclose([g[r] for g in got[:2]], want[:2], rtol=0, atol=1e-12)
         assert [int(g[r]) for g in got[2:]] == want[2:], cases[r]
         assert (float(out.x[r]), bool(out.prot[r])) == x_end, cases[r]

@@ -37,6 +37,46 @@ def small_cfg(**sections):
     return config.from_dict(base)
 
 
+# configs/network_custom.toml's chain: M1 + M2 forward, M3 backward (network tests' couplings)
+CHAIN = [
+    {"mechanism": 1, "from": "hind", "to": "middle", "alpha": -0.6},
+    {"mechanism": 2, "from": "hind", "to": "middle", "alpha": 0.25},
+    {"mechanism": 1, "from": "middle", "to": "front", "alpha": -0.6},
+    {"mechanism": 2, "from": "middle", "to": "front", "alpha": 0.25},
+    {"mechanism": 3, "from": "front", "to": "middle", "alpha": 0.5},
+    {"mechanism": 3, "from": "middle", "to": "hind", "alpha": 0.5},
+]
+
+# a 2 x 2 M1 chart that takes well under a second (the output-safety and zarr tests)
+TINY_CHART = """
+[chart]
+mechanism = 1
+vbar = [0.5, 0.9]
+alpha = [-0.5, -0.2]
+nx = 11
+n_max = 10
+workers = 1
+"""
+
+
+def pair_sweep_toml(method: str = "euler", window: float = 60.0) -> str:
+    """A pair sweep of 2 x 2 x 3 slices of 5 runs (60 runs) in chunks of 6, so that chunks
+    straddle slices (a slice's density needs runs of two chunks); a long window makes each
+    chunk slow enough to kill between (the zarr and interrupt tests)."""
+    return f"""
+[sweep]
+vbar = [0.5, 0.7, 0.9]
+alpha = [-0.6, -0.3]
+ic = {{ num = 5, start = ["retraction", "protraction"] }}
+[integrate]
+method = "{method}"
+transient = 20.0
+window = {window}
+[run]
+chunk_size = 6
+"""
+
+
 def exact_pair_cfg(mechanism: int, alpha, vbar=(0.1, 0.3, 0.55, 0.8, 1.0), window=60.0):
     """A small exact pair config from t = 0, both starts, 9 ICs equally spaced over
     [IPEP, IAEP] (the end points included: the knife edges of ``docs/exact.md``)."""

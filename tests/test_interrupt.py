@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from conftest import pair_sweep_toml
 
 import legjax
 from legjax import cli, config, sweep
@@ -23,18 +24,6 @@ from legjax.cube import store
 
 ROOT = Path(__file__).resolve().parents[1]
 
-PAIR = """
-[sweep]
-vbar = [0.5, 0.7, 0.9]
-alpha = [-0.6, -0.3]
-ic = { num = 5, start = ["retraction", "protraction"] }
-[integrate]
-method = "METHOD"
-transient = 20.0
-window = 400.0
-[run]
-chunk_size = 6
-"""
 
 NETWORK = """
 [network]
@@ -60,8 +49,8 @@ chunk_size = 4
 
 # (config, signals): five SIGKILLs and one SIGINT in all
 CASES = [
-    (PAIR.replace("METHOD", "euler"), [signal.SIGKILL, signal.SIGKILL]),
-    (PAIR.replace("METHOD", "exact"), [signal.SIGKILL, signal.SIGKILL]),
+    (pair_sweep_toml("euler", 400.0), [signal.SIGKILL, signal.SIGKILL]),
+    (pair_sweep_toml("exact", 400.0), [signal.SIGKILL, signal.SIGKILL]),
     (NETWORK, [signal.SIGKILL, signal.SIGINT]),
 ]
 

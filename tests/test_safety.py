@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY_CHART
 
 import legjax
 from legjax import cli, config, sweep
@@ -34,16 +35,6 @@ transient = 0.0
 window = 10.0
 [run]
 chunk_size = 4
-"""
-
-CHART = """
-[chart]
-mechanism = 1
-vbar = [0.5, 0.9]
-alpha = [-0.5, -0.2]
-nx = 11
-n_max = 10
-workers = 1
 """
 
 
@@ -111,7 +102,7 @@ def test_chart_and_cubes_on_one_path(tmp_path, capsys):
     """Bug: `legjax chart -o X` replaced any X without a word. A chart over a sweep cube, a
     sweep over a chart and a chart of another config are refused; the same chart is up to
     date, whatever its worker count (how, not what)."""
-    ch, q, out = _cfg(tmp_path, CHART, "c.toml"), _cfg(tmp_path), tmp_path / "x.nc"
+    ch, q, out = _cfg(tmp_path, TINY_CHART, "c.toml"), _cfg(tmp_path), tmp_path / "x.nc"
     assert cli.main(["chart", str(ch), "-o", str(out), "-q"]) == 0
     before = _digest(out)
     capsys.readouterr()

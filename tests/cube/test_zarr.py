@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY_CHART, pair_sweep_toml
 
 import legjax
 from legjax import cli, config, sweep
@@ -20,29 +21,6 @@ from legjax.cube import io, reduce, zarrstore
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# 2 x 2 x 3 slices of 5 runs in chunks of 6: chunks straddle slices (a slice's density
-# needs runs of two chunks); a long window makes each chunk slow enough to kill between
-SWEEP = """
-[sweep]
-vbar = [0.5, 0.7, 0.9]
-alpha = [-0.6, -0.3]
-ic = { num = 5, start = ["retraction", "protraction"] }
-[integrate]
-transient = 20.0
-window = WINDOW
-[run]
-chunk_size = 6
-"""
-
-CHART = """
-[chart]
-mechanism = 1
-vbar = [0.5, 0.9]
-alpha = [-0.5, -0.2]
-nx = 11
-n_max = 10
-workers = 1
-"""
 
 # attributes that say when and how fast a file was made, not what it holds
 WHEN = {"created", "history", "wall_time_s"}
@@ -50,7 +28,7 @@ WHEN = {"created", "history", "wall_time_s"}
 
 def _cfg(tmp_path, window=60.0, name="q.toml") -> Path:
     p = tmp_path / name
-    p.write_text(SWEEP.replace("WINDOW", str(window)))
+    p.write_text(pair_sweep_toml(window=window))
     return p
 
 
@@ -147,7 +125,7 @@ def test_complete_store_is_up_to_date_another_config_is_refused(pair, tmp_path, 
     assert cli.main(["sweep", str(q), "-o", str(th_z), "-q"]) == 2  # a theory store
     assert "theory (theory" in capsys.readouterr().err
     ch = tmp_path / "c.toml"
-    ch.write_text(CHART)
+    ch.write_text(TINY_CHART)
     for out in ("c.zarr", "c.nc"):
         assert cli.main(["chart", str(ch), "-o", str(tmp_path / out), "-q"]) == 0
     a, b = legjax.open_cube(tmp_path / "c.zarr"), legjax.open_cube(tmp_path / "c.nc")

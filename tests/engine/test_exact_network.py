@@ -8,19 +8,12 @@ from fractions import Fraction as F
 import jax
 import numpy as np
 import pytest
+from conftest import CHAIN
 
 from legjax import config
 from legjax.engine import exact, simulate
 from legjax.engine import exact_network as en
 
-CHAIN = [  # configs/network_custom.toml's chain: M1 + M2 forward, M3 backward
-    {"mechanism": 1, "from": "hind", "to": "middle", "alpha": -0.6},
-    {"mechanism": 2, "from": "hind", "to": "middle", "alpha": 0.25},
-    {"mechanism": 1, "from": "middle", "to": "front", "alpha": -0.6},
-    {"mechanism": 2, "from": "middle", "to": "front", "alpha": 0.25},
-    {"mechanism": 3, "from": "front", "to": "middle", "alpha": 0.5},
-    {"mechanism": 3, "from": "middle", "to": "hind", "alpha": 0.5},
-]
 TWO_WAY = [  # L1 <-> L2 with several mechanisms each way
     {"mechanism": 1, "from": "A", "to": "B", "alpha": -0.6},
     {"mechanism": 2, "from": "A", "to": "B", "alpha": 0.25},

@@ -8,20 +8,12 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from conftest import CHAIN
 
 from legjax import cli, config
 from legjax.engine import exact_network as en
 from legjax.theory import netmap as nm
 from legjax.theory import returnmap as rm
-
-CHAIN = [  # configs/network_custom.toml's chain: M1 + M2 forward, M3 backward
-    {"mechanism": 1, "from": "hind", "to": "middle", "alpha": -0.6},
-    {"mechanism": 2, "from": "hind", "to": "middle", "alpha": 0.25},
-    {"mechanism": 1, "from": "middle", "to": "front", "alpha": -0.6},
-    {"mechanism": 2, "from": "middle", "to": "front", "alpha": 0.25},
-    {"mechanism": 3, "from": "front", "to": "middle", "alpha": 0.5},
-    {"mechanism": 3, "from": "middle", "to": "hind", "alpha": 0.5},
-]
 
 
 def pair(mech, alpha, vbar) -> nm.System:

@@ -140,18 +140,20 @@ def child_main(spec: dict) -> None:
 def legjax_rows(grid, auto: int) -> list[tuple[str, int, dict, str]]:
     """``(name, chunk, walls, agreement with the first row)`` of each legjax row, each in a
     fresh process."""
-    cases = [("exact (default)", auto, None, None),
+    cases = [("exact (default), compiled (cold program cache)", auto, None, None),
+             ("exact (default), program from the cache", auto, None, None),
              ("exact, chunk 65,536", 65536, None, None),
              ("exact, no shortcut (max_period 0)", auto, 0, None),
              (f"exact before the run queue ({QUEUE_REV})", auto, None, QUEUE_REV),
              (f"exact before the shortcut ({BASE_REV})", 4096, None, BASE_REV)]  # fmt: skip
     rows, ref = [], None
     with tempfile.TemporaryDirectory() as tmp:
+        programs = os.path.join(tmp, "programs")  # the first two rows' program cache
         for i, (name, chunk, mp, rev) in enumerate(cases):
             print(f"  {name}, chunk {chunk} ...", file=sys.stderr, flush=True)
             out = os.path.join(tmp, f"{i}.npz")
             spec = {"grid": list(grid), "chunk": chunk, "max_period": mp, "rev": rev, "out": out}
-            walls = common.run_child(__file__, spec)
+            walls = common.run_child(__file__, spec, programs if i < 2 else None)
             with np.load(out) as z:
                 res = {f: z[f] for f in z.files}
             os.remove(out)
@@ -247,7 +249,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     note = (
         f"Grid {grid[0]} x {grid[1]} x {grid[2]} = {n:,} runs. Each legjax row is a fresh "
         "process: inputs built (not in the calls), then two calls of run_chunks over the whole "
-        "grid, the first with every compilation. Ratios against the mean C wall "
+        "grid, the first with every compilation, except in the second row, whose process "
+        "loads the program the first row's compiled from legjax's disk cache "
+        "(legjax.engine.progcache; what every later `legjax sweep` of this grid gets). Ratios "
+        "against the mean C wall "
         f"({c_wall:.2f} s). Target: first call >= {TARGET_RATIO:g}x the C reference. "
         f"C: `{c_line}`"
     )

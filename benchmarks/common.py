@@ -31,6 +31,12 @@ import numpy as np
 
 import legjax
 
+# Compile times are part of what the benchmarks measure ("first call"), so compiled programs
+# are not loaded from legjax's disk cache (legjax.engine.progcache) here or in the children;
+# a child that measures the cache is given a directory of its own (run_child's
+# ``program_cache``, passed on as LEGJAX_BENCH_PROGRAM_CACHE).
+os.environ["LEGJAX_PROGRAM_CACHE"] = os.environ.get("LEGJAX_BENCH_PROGRAM_CACHE", "off")
+
 # ---------------------------------------------------------------------------------------------
 # arguments
 
@@ -97,10 +103,14 @@ def measure(case, repeats: int, *, warmup: bool) -> Timing:
 # child processes and memory
 
 
-def run_child(script: str, spec: dict) -> dict:
-    """Run ``script --child JSON(spec)`` in a fresh process; the JSON of its last stdout line."""
+def run_child(script: str, spec: dict, program_cache: str | None = None) -> dict:
+    """Run ``script --child JSON(spec)`` in a fresh process (``program_cache``: a directory
+    for its compiled programs, else none); the JSON of its last stdout line."""
     cmd = [sys.executable, str(Path(script).resolve()), "--child", json.dumps(spec)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    env = {k: v for k, v in os.environ.items() if k != "LEGJAX_BENCH_PROGRAM_CACHE"}
+    if program_cache is not None:
+        env["LEGJAX_BENCH_PROGRAM_CACHE"] = program_cache
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"child {cmd} failed ({proc.returncode}):\n{proc.stderr}")
     return json.loads(proc.stdout.strip().splitlines()[-1])

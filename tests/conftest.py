@@ -1,6 +1,10 @@
 """Shared test helpers: strict float64 JAX, tolerances in one place, small configs, the
 baseline's own inputs, and a brute-force composition of return maps in rationals."""
 
+import atexit
+import os
+import shutil
+import tempfile
 from fractions import Fraction
 
 import numpy as np
@@ -14,6 +18,13 @@ from legjax.engine import reference, simulate
 # One XLA host device per core, as the legjax command has (before jax first computes), so
 # the suite exercises the sharded path. float64 is not switched on here: legjax scopes it.
 legjax.use_cpu_devices()
+
+# Compiled programs (legjax.engine.progcache) go to this session's own cache, shared with the
+# CLI subprocesses the tests start, never to the user's ~/.cache (a setting of theirs wins).
+if "LEGJAX_PROGRAM_CACHE" not in os.environ:
+    _programs = tempfile.mkdtemp(prefix="legjax-test-programs-")
+    os.environ["LEGJAX_PROGRAM_CACHE"] = _programs
+    atexit.register(shutil.rmtree, _programs, ignore_errors=True)
 
 BIN = 0.0075  # the paper's bin width
 

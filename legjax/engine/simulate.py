@@ -39,6 +39,7 @@ from legjax.engine.model import (
     initial_timer,
     step,
 )
+from legjax.engine.progcache import CachedJit
 
 BLOCK = 31  # steps per decoded word: protraction history needs BLOCK + 1 bits, chatter BLOCK
 _CHAT = 32  # bit offset of the chatter history inside the word
@@ -340,7 +341,8 @@ _CACHE: dict = {}
 def sharded_jit(fn, *, independent: bool = False):
     """``jax.jit(fn)`` with every argument and result sharded over all local devices along
     its leading (run) axis; a plain ``jax.jit`` on one device. Shared by the Euler and the
-    exact engine (``legjax.engine.exact``).
+    exact engine (``legjax.engine.exact``). Its executables persist between processes
+    (``progcache.CachedJit``).
 
     independent: run ``fn`` on each device's rows separately (``jax.shard_map``), for a
     ``fn`` whose runs do not interact. That matters for data-dependent loops: a vmapped
@@ -350,16 +352,16 @@ def sharded_jit(fn, *, independent: bool = False):
     """
     devices = jax.local_devices()
     if len(devices) == 1:
-        return jax.jit(fn)
+        return CachedJit(jax.jit(fn))
     mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
     spec = jax.sharding.PartitionSpec("runs")
     if independent:
         # check_vma=False: fn uses no collectives, and its loops start from constants (a
         # zero time, zero counts) that the replication checker would otherwise reject.
         mapped = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-        return jax.jit(mapped)
+        return CachedJit(jax.jit(mapped))
     shard = jax.sharding.NamedSharding(mesh, spec)
-    return jax.jit(fn, in_shardings=shard, out_shardings=shard)
+    return CachedJit(jax.jit(fn, in_shardings=shard, out_shardings=shard))
 
 
 def compiled_batch(

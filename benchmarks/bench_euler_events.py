@@ -27,8 +27,6 @@ Usage::
 from __future__ import annotations
 
 import os
-import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -46,32 +44,10 @@ legjax.use_cpu_devices()
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402
 from bench_euler import FULL_GRID, QUICK_GRID, make_config  # noqa: E402
-from bench_shortcut import reference_source  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE_REV = "799b5e1"  # main before this change
 TARGET = 1.8e9  # issue 16 item 4: leg-steps/s in float64, and >= 1/3 of the C reference
-
-
-def build_reference(tmp: str) -> str | None:
-    """``ref.c`` compiled into ``tmp`` with the README's line; None if that is impossible."""
-    src, cc = reference_source(), shutil.which("gcc")
-    if src is None or cc is None:
-        return None
-    exe = os.path.join(tmp, "ref")
-    build = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", str(src), "-o", exe,
-             "-lm"]  # fmt: skip
-    return exe if subprocess.run(build, capture_output=True, check=False).returncode == 0 else None
-
-
-def c_reference(exe: str | None, threads: int, n_runs: int | None) -> tuple[float, str]:
-    """leg-steps/s of one ``ref a`` run (NaN without a built reference) and its line."""
-    if exe is None:
-        return float("nan"), "ref.c, gcc or the build missing"
-    cmd = [exe, "a", "-t", str(threads), "-r", "1"] + (["-n", str(n_runs)] if n_runs else [])
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    m = re.search(r"leg_steps_per_s=([0-9.e+]+)", out)
-    return (float(m.group(1)) if m else float("nan")), out.strip().splitlines()[-1]
 
 
 def base_engine(rev: str):
@@ -122,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                              markdown=False)  # fmt: skip
     grid = QUICK_GRID if args.quick else FULL_GRID
     cfg = make_config(grid, mechanism=1, alpha=-0.6, dtype="float64")
-    threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
+    threads = common.usable_cores()
     t_start = time.perf_counter()
     print("# Euler pair engine on the Fig. 4B protocol against the C reference\n")
     print(common.host_note())
@@ -138,14 +114,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         first[name] = time.perf_counter() - t0
     c_rate, c_line = float("nan"), ""
     with tempfile.TemporaryDirectory() as tmp:
-        exe = build_reference(tmp)
+        exe = common.build_reference(tmp)
         for rep in range(args.repeats):
             print(f"  repeat {rep + 1} of {args.repeats} ...", file=sys.stderr, flush=True)
             for name, call in calls.items():
                 t0 = time.perf_counter()
                 call()
                 best[name] = min(best[name], time.perf_counter() - t0)
-            rate, line = c_reference(exe, threads, 400 if args.quick else None)
+            _, rate, line = common.run_reference(exe, "a", threads, 400 if args.quick else None)
             if not rate <= c_rate:  # the best C run (NaN-safe)
                 c_rate, c_line = rate, line
     before = best[next(iter(calls))]

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -179,6 +180,7 @@ def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bo
         timings[key] = measure(cases[key], repeats, warmup=warmup)
     base = timings["numpy-float64"]
     identical, check = same_computation(timings["jax-float64"].results, base.results)
+    c_rate, c_line = c_reference(cases["numpy-float64"].runs, repeats)
     rows = []
     for key in ("jax-float64", "jax-float32", "numpy-float64"):
         t, case = timings[key], cases[key]
@@ -198,6 +200,7 @@ def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bo
                 fmt_s(t.compile) if is_jax else "-",
                 fmt_rate(case.leg_steps / t.wall),
                 fmt_ratio(base.wall / t.wall),
+                f"{case.leg_steps / t.wall / c_rate:.2f}",
                 target_cell(t.wall, base.wall, full) if key == "jax-float64" else "-",
                 vs,
             ]
@@ -216,6 +219,7 @@ def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bo
             "compile [s]",
             "leg-steps/s",
             "numpy f64 / wall",
+            "vs C",
             "target",
             "vs numpy",
         ],
@@ -223,9 +227,25 @@ def bench_fig2(grid: tuple[int, int], repeats: int, full: bool) -> tuple[str, bo
         f"Grid: {grid_text(grid, cases['numpy-float64'])}. Wall: best of {repeats} (JAX: after "
         "the compiling call). Compile ~= first call - best call. leg-steps/s = runs x steps x "
         f"legs / wall. {targets} Float64 JAX vs numpy: "
-        f"{'IDENTICAL' if identical else 'NOT IDENTICAL'} ({check}).",
+        f"{'IDENTICAL' if identical else 'NOT IDENTICAL'} ({check}). vs C: leg-steps/s over "
+        f"the hand-vectorised C's on the same protocol (`ref b`, {common.usable_cores()} "
+        f"threads, best of {repeats} runs after the legjax rows): {c_rate:.3g} leg-steps/s; "
+        f"`{c_line}`",
     )
     return text, identical
+
+
+def c_reference(runs: int, repeats: int) -> tuple[float, str]:
+    """The best leg-steps/s of ``repeats`` runs of ``ref b`` (the Fig. 2 protocol) on its
+    first ``runs`` runs, and that run's line (NaN without gcc or ref.c)."""
+    best, best_line = float("nan"), "ref.c, gcc or the build missing"
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = common.build_reference(tmp)
+        for _ in range(repeats if exe else 0):
+            _, rate, line = common.run_reference(exe, "b", common.usable_cores(), runs)
+            if not rate <= best:  # NaN-safe max
+                best, best_line = rate, line
+    return best, best_line
 
 
 def bench_memory(grid: tuple[int, int]) -> str:

@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -73,30 +71,11 @@ def make_config(grid: tuple[int, int, int]) -> config.Config:
     )
 
 
-def reference_source() -> Path | None:
-    """``shared/bench/ref.c`` beside the repository (main checkout or a worktree under it)."""
-    for up in ROOT.parents:
-        cand = up / "shared" / "bench" / "ref.c"
-        if cand.is_file():
-            return cand
-    return None
-
-
 def c_reference(n_runs: int, threads: int) -> tuple[float, str]:
     """Wall of ``ref c`` on its first ``n_runs`` runs (seconds; NaN if it cannot be built)."""
-    src, cc = reference_source(), shutil.which("gcc")
-    if src is None or cc is None:
-        return float("nan"), "ref.c or gcc not found"
     with tempfile.TemporaryDirectory() as tmp:
-        exe = os.path.join(tmp, "ref")
-        build = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", str(src), "-o",
-                 exe, "-lm"]  # fmt: skip
-        if subprocess.run(build, capture_output=True, check=False).returncode != 0:
-            return float("nan"), "build failed"
-        cmd = [exe, "c", "-t", str(threads), "-r", "1", "-n", str(n_runs)]
-        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-    m = re.search(r"time_s=([0-9.]+)", out)
-    return (float(m.group(1)) if m else float("nan")), out.strip()
+        wall, _, line = common.run_reference(common.build_reference(tmp), "c", threads, n_runs)
+    return wall, line
 
 
 def base_engine(rev: str):
@@ -228,7 +207,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         return child_main(json.loads(args.child))
     grid = QUICK if args.quick else DENSE
     cfg = make_config(grid)
-    threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
+    threads = common.usable_cores()
     t_start = time.perf_counter()
     print(f"# Exact engine on the dense M1 sweep{' (--quick)' if args.quick else ''}\n")
     print(common.host_note())

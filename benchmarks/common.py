@@ -116,6 +116,57 @@ def run_child(script: str, spec: dict, program_cache: str | None = None) -> dict
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+# ---------------------------------------------------------------------------------------------
+# the hand-vectorised C reference (shared/bench/ref.c)
+
+
+def reference_source() -> Path | None:
+    """``shared/bench/ref.c`` beside the repository (main checkout or a worktree under it)."""
+    for up in Path(__file__).resolve().parents[1].parents:
+        cand = up / "shared" / "bench" / "ref.c"
+        if cand.is_file():
+            return cand
+    return None
+
+
+def build_reference(tmp: str) -> str | None:
+    """``ref.c`` compiled into ``tmp`` with ``shared/bench/README.md``'s line; None if that
+    is impossible (no source, no gcc, the build fails)."""
+    import shutil
+
+    src, cc = reference_source(), shutil.which("gcc")
+    if src is None or cc is None:
+        return None
+    exe = os.path.join(tmp, "ref")
+    build = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", str(src), "-o", exe,
+             "-lm"]  # fmt: skip
+    return exe if subprocess.run(build, capture_output=True, check=False).returncode == 0 else None
+
+
+def run_reference(exe: str | None, workload: str, threads: int, n_runs: int | None = None
+                  ) -> tuple[float, float, str]:  # fmt: skip
+    """One run of ``ref WORKLOAD``: ``(time_s, leg_steps_per_s, its output line)``; NaNs
+    and a reason without a built reference."""
+    import re
+
+    if exe is None:
+        return float("nan"), float("nan"), "ref.c, gcc or the build missing"
+    cmd = [exe, workload, "-t", str(threads), "-r", "1"]
+    cmd += ["-n", str(n_runs)] if n_runs else []
+    line = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip()
+    line = line.splitlines()[-1]
+
+    def field(name: str) -> float:
+        m = re.search(rf"{name}=([0-9.e+-]+)", line)
+        return float(m.group(1)) if m else float("nan")
+
+    return field("time_s"), field("leg_steps_per_s"), line
+
+
+def usable_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def peak_rss_mib() -> tuple[float, float | None]:
     """``(ru_maxrss, VmHWM)`` of this process in MiB; VmHWM is None where /proc is missing.
 

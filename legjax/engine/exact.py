@@ -316,10 +316,8 @@ def _replay(x, prot, past: _Past):
     with period ``p`` from here on: every later cycle ``k`` repeats, bit for bit, the stored
     cycle ``k - p ceil((k - K + 1) / p)`` (K this cycle). No tolerance is involved."""
     match = (past.xbits == _bits(x)[:, None]) & (past.prot == prot[:, None])
-    period = jnp.zeros(x.shape, jnp.int32)
-    for j in reversed(range(past.xbits.shape[1])):  # the most recent match wins
-        period = jnp.where(match[:, j], j + 1, period)
-    return period
+    # the most recent match wins: its slot is the first True (argmax of a bool array)
+    return jnp.where(jnp.any(match, axis=1), jnp.argmax(match, axis=1) + 1, 0).astype(jnp.int32)
 
 
 class _Lanes(NamedTuple):
@@ -428,19 +426,28 @@ def _fill(ln: _Lanes, k_lo, k_hi, max_period: int) -> _Lanes:
     i32 = jnp.int32
     s_cos, s_sin, cycles, undefined, on1, on2, chatter = ln.acc
     x, prot = ln.x, ln.prot
-    last = jnp.mod(hi, per)  # residue repeated at k_hi
-    for j in range(max_period):
-        e = jax.tree_util.tree_map(lambda a, j=j: a[:, j], ln.past.out)
-        i = per - 1 - j  # residue of slot j
-        use = frozen & (j < per)
-        cnt = jnp.where(use, jnp.maximum((hi - i) // per - (lo - 1 - i) // per, 0), 0)
-        n_ok = jnp.where(e.defined, cnt, 0)
-        s_cos = s_cos + jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.cos, 0)
-        s_sin = s_sin + jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.sin, 0)
-        cycles, undefined = cycles + n_ok.astype(i32), undefined + (cnt - n_ok).astype(i32)
-        on1, on2, chatter = on1 + cnt, on2 + cnt * e.onsets, chatter + cnt * e.chatter
-        end = use & (i == last)
-        x, prot = jnp.where(end, e.x_end, x), jnp.where(end, e.prot_end, prot)
+    e = ln.past.out  # (runs, P) leaves, slot j on axis 1
+    col = lambda a: a[:, None]  # noqa: E731
+    j = jnp.arange(max_period, dtype=i32)[None, :]
+    i = col(per) - 1 - j  # residue of slot j
+    use = col(frozen) & (j < col(per))
+    cnt = jnp.where(use, jnp.maximum((col(hi) - i) // col(per) - (col(lo) - 1 - i) // col(per),
+                                     0), 0)  # fmt: skip
+    n_ok = jnp.where(e.defined, cnt, 0)
+    d_cos = jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.cos, 0)
+    d_sin = jnp.where(n_ok > 0, n_ok.astype(x.dtype) * e.sin, 0)
+    for k in range(max_period):  # float sums slot by slot, in the order of the stored cycles
+        s_cos, s_sin = s_cos + d_cos[:, k], s_sin + d_sin[:, k]
+    cycles = cycles + jnp.sum(n_ok, axis=1, dtype=i32)
+    undefined = undefined + jnp.sum(cnt - n_ok, axis=1, dtype=i32)
+    on1 = on1 + jnp.sum(cnt, axis=1, dtype=i32)
+    on2 = on2 + jnp.sum(cnt * e.onsets, axis=1, dtype=i32)
+    chatter = chatter + jnp.sum(cnt * e.chatter, axis=1, dtype=i32)
+    end = use & (i == col(jnp.mod(hi, per)))  # the slot repeated at k_hi: at most one
+    at = jnp.argmax(end, axis=1)[:, None]
+    hit = jnp.any(end, axis=1)
+    x = jnp.where(hit, jnp.take_along_axis(e.x_end, at, axis=1)[:, 0], x)
+    prot = jnp.where(hit, jnp.take_along_axis(e.prot_end, at, axis=1)[:, 0], prot)
     acc = (s_cos, s_sin, cycles, undefined, on1, on2, chatter)
     return ln._replace(x=x, prot=prot, acc=acc)
 

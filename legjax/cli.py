@@ -321,18 +321,24 @@ def _chart(args) -> int:
 
     cfg = chart.load_chart_config(args.config, args.overrides)
     out = _output(Path(args.output or cfg.path), chart.ConfigError)
+    args.out_path = out  # for the interrupt message
     with output_lock(out):
         remove_stale_temp(out)
-        if _up_to_date(out, ("chart", "chart", _chart_hash(cfg.toml())), args.overwrite):
+        if _up_to_date(out, ("chart", "chart", cfg.hash()), args.overwrite):
             return 0
+        store = chart.chart_store(out, cfg, overwrite=args.overwrite)
+        if store.done_before:
+            log.info("resuming %s: %d of %d rows already done", store.dir,
+                     len(store.done_before), store.n_chunks)  # fmt: skip
         bar, progress = _bar(args, len(cfg.vbar), "row", "chart")
         t0 = time.perf_counter()
         try:
-            ds = chart.run_chart(cfg, progress=progress)
+            ds = chart.run_chart(cfg, progress=progress, store=store)
         finally:
             if bar is not None:
                 bar.close()
         write_cube(ds, out, argv=args.command_line)
+        store.remove()
     n = ds.sizes["vbar"] * ds.sizes["alpha"]
     print(f"wrote {out}: {n} points, {ds.sizes['region']} regions (signatures) in "
           f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
@@ -340,17 +346,9 @@ def _chart(args) -> int:
 
 
 def _chart_hash(text: str) -> str:
-    """sha256 of a chart config's TOML minus ``output.path`` and ``chart.workers`` (where
-    and with how many processes a chart is computed do not change it)."""
-    import hashlib
-    import tomllib
+    from legjax.theory import chart
 
-    import tomli_w
-
-    data = tomllib.loads(text)
-    data.get("output", {}).pop("path", None)
-    data.get("chart", {}).pop("workers", None)
-    return hashlib.sha256(tomli_w.dumps(data).encode()).hexdigest()
+    return chart.config_hash(text)
 
 
 def _identity(path: Path) -> tuple[str, str, str] | None:
@@ -878,14 +876,15 @@ def _main(argv: list[str]) -> int:
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
-        kept = " (finished chunks are kept in OUT.parts/: rerun the same command to resume)"
+        unit = {"sweep": "chunks", "chart": "rows"}.get(args.verb)
+        kept = (f" (finished {unit} are kept in OUT.parts/: rerun the same command to resume)"
+                if unit else "")  # fmt: skip
         out = str(getattr(args, "out_path", ""))
         if args.verb == "sweep" and out.lower().endswith(".zarr"):
             print(f"legjax: interrupted; {out} holds the finished chunks (done = 1): rerun "
                   "the same command to resume", file=sys.stderr)  # fmt: skip
             return 130
-        print(f"legjax: interrupted; no cube was written{kept if args.verb == 'sweep' else ''}",
-              file=sys.stderr)  # fmt: skip
+        print(f"legjax: interrupted; no cube was written{kept}", file=sys.stderr)
         return 130
     return EXIT_BAD_INPUT
 

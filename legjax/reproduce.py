@@ -124,7 +124,11 @@ def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Pat
     quick_set = QUICK_CHART if mechanism < 3 else QUICK_CHART_M3
     cfg = chart.load_chart_config(CONFIGS / f"chart_m{mechanism}.toml",
                                   [*(quick_set if quick else ()), *sets])  # fmt: skip
-    charts[mechanism] = ds = chart.run_chart(cfg)
+    # finished rows are kept in a hidden row store of this config until the chart is done,
+    # so an interrupted run (the full M3 chart takes hours) resumes where it stopped
+    store = chart.chart_store(out / f".chart-{cfg.hash()[:16]}.nc", cfg)
+    charts[mechanism] = ds = chart.run_chart(cfg, store=store)
+    store.remove()
     return Path(chart_plot.plot_chart(ds, out / f"fig{mechanism + 3}_A.png"))
 
 

@@ -21,13 +21,22 @@ import os
 import re
 import shutil
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from legjax.config import Config, ConfigError
+from legjax.config import ConfigError
 from legjax.cube.io import atomic_path
 
 FORMAT = 2  # 2: "done" as run-length ranges of chunk indices (1: one status per chunk)
+
+
+class Hashed(Protocol):
+    """What a store keys its chunks by: a sweep's ``Config`` or a chart's ``ChartConfig``."""
+
+    def hash(self) -> str: ...
+
+    def toml(self) -> str: ...
 
 
 class StoreError(ConfigError):
@@ -129,7 +138,7 @@ class SweepStore:
     stopped before that leaves nothing behind.
     """
 
-    def __init__(self, out, cfg: Config, n_runs: int, chunk_size: int, *, overwrite=False):
+    def __init__(self, out, cfg: Hashed, n_runs: int, chunk_size: int, *, overwrite=False):
         self.dir = parts_dir(out)
         self.hash = cfg.hash()
         manifest = self.dir / "manifest.json"

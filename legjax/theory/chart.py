@@ -67,6 +67,23 @@ class ChartConfig:
 
         return tomli_w.dumps(self.data)
 
+    def hash(self) -> str:
+        """``config_hash`` of this config: the key of its file and of its row store."""
+        return config_hash(self.toml())
+
+
+def config_hash(text: str) -> str:
+    """sha256 of a chart config's TOML minus ``output.path`` and ``chart.workers`` (where
+    and with how many processes a chart is computed do not change it)."""
+    import hashlib
+
+    import tomli_w
+
+    data = tomllib.loads(text)
+    data.get("output", {}).pop("path", None)
+    data.get("chart", {}).pop("workers", None)
+    return hashlib.sha256(tomli_w.dumps(data).encode()).hexdigest()
+
 
 def load_chart_config(path, overrides=()) -> ChartConfig:
     """Read, override (``--set``) and validate a chart config."""
@@ -213,44 +230,77 @@ def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, A
     }
 
 
-def _row(args) -> list[dict]:
+ROW_FIELDS = ("signature", "pieces_first", "pieces_asymptotic", "iterations", "status",
+              "period", "multiple_stepping", "compression", "exact_fallback")  # fmt: skip
+
+
+def _row(args) -> dict[str, np.ndarray]:
+    """One vbar row of the chart: ``classify``'s fields over the alphas, as arrays with a
+    leading alpha axis (the signature as a unicode array: a row store needs no pickles)."""
     mechanism, vbar, alphas, kw = args
-    return [classify(mechanism, float(vbar), float(a), **kw) for a in alphas]
+    cells = [classify(mechanism, float(vbar), float(a), **kw) for a in alphas]
+    return {f: np.array([c[f] for c in cells]) for f in ROW_FIELDS}
 
 
-def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = None):
-    """The chart Dataset over (vbar, alpha) (``docs/chart.md``); rows of vbar in parallel
-    worker processes (``cfg.workers``, 0 = one per core). ``progress(done_rows, rows)``."""
-    import xarray as xr
-
+def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
+    """Every row of the chart: read from ``store`` where it has them, else computed (in
+    ``cfg.workers`` processes) and written to it as each finishes."""
     nv = len(cfg.vbar)
     kw = dict(nx=cfg.nx, n_max=cfg.n_max, band=cfg.band, **cfg.geom)
-    tasks = [(cfg.mechanism, v, cfg.alpha, kw) for v in cfg.vbar]
     rows: list = [None] * nv
-    workers = cfg.workers or os.cpu_count() or 1
-    t0 = datetime.datetime.now(datetime.UTC)
+    for i in store.done() if store is not None else ():
+        rows[i] = store.read(i)
+    todo = [i for i in range(nv) if rows[i] is None]
+    done = nv - len(todo)
+    if progress and done:
+        progress(done, nv)
+
+    def finish(i: int, row: dict) -> None:
+        nonlocal done
+        rows[i] = row
+        if store is not None:
+            store.write(i, row)
+        done += 1
+        if progress:
+            progress(done, nv)
+
+    tasks = {i: (cfg.mechanism, cfg.vbar[i], cfg.alpha, kw) for i in todo}
+    workers = min(cfg.workers or os.cpu_count() or 1, max(len(todo), 1))
     if workers == 1:
-        for i, t in enumerate(tasks):
-            rows[i] = _row(t)
-            if progress:
-                progress(i + 1, nv)
+        for i, t in tasks.items():
+            finish(i, _row(t))
     else:
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs jax
         with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            futures = {pool.submit(_row, t): i for i, t in enumerate(tasks)}
-            for done, f in enumerate(cf.as_completed(futures), 1):
-                rows[futures[f]] = f.result()
-                if progress:
-                    progress(done, nv)
+            futures = {pool.submit(_row, t): i for i, t in tasks.items()}
+            for f in cf.as_completed(futures):
+                finish(futures[f], f.result())
+    return rows
+
+
+def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = None,
+              store=None):  # fmt: skip
+    """The chart Dataset over (vbar, alpha) (``docs/chart.md``); rows of vbar in parallel
+    worker processes (``cfg.workers``, 0 = one per core). ``progress(done_rows, rows)``.
+
+    store: a ``legjax.cube.store.SweepStore`` of this config with one chunk per vbar row
+    (``chunk_size = len(cfg.alpha)``, ``chart_store``): its finished rows are read instead of
+    computed and every new one is saved as soon as it is done, so an interrupted chart
+    resumes where it stopped (each cell is computed alone: the result is the same)."""
+    import xarray as xr
+
+    t0 = datetime.datetime.now(datetime.UTC)
+    rows = _rows(cfg, progress, store)
+    workers = cfg.workers or os.cpu_count() or 1
 
     def grid(name, dtype):
-        return np.array([[r[name] for r in row] for row in rows], dtype=dtype)
+        return np.stack([row[name] for row in rows]).astype(dtype)
 
-    sigs = grid("signature", object)
-    names = sorted(set(sigs.ravel()))
+    sigs = grid("signature", str)
+    names = sorted(set(sigs.ravel().tolist()))
     labels = np.vectorize({s: k for k, s in enumerate(names)}.get, otypes=[np.int32])(sigs)
-    first = np.stack([np.stack([r["pieces_first"] for r in row]) for row in rows])
-    asym = np.stack([np.stack([r["pieces_asymptotic"] for r in row]) for row in rows])
+    first = grid("pieces_first", np.int64)
+    asym = grid("pieces_asymptotic", np.int64)
     dims = ("vbar", "alpha")
     ds = xr.Dataset(
         {
@@ -296,3 +346,13 @@ def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = No
         **{k: float(v) for k, v in cfg.geom.items()},
     })  # fmt: skip
     return ds
+
+
+def chart_store(out, cfg: ChartConfig, *, overwrite: bool = False):
+    """The row store of ``cfg``'s chart written to ``out``: ``OUT.parts/`` with one chunk
+    file per finished vbar row (``legjax.cube.store.SweepStore``; another config's is
+    refused unless ``overwrite``)."""
+    from legjax.cube.store import SweepStore
+
+    na = len(cfg.alpha)
+    return SweepStore(out, cfg, len(cfg.vbar) * na, na, overwrite=overwrite)

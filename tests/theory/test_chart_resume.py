@@ -1,0 +1,97 @@
+"""An interrupted chart loses nothing: each finished vbar row is kept in ``OUT.parts/``
+(``chart.chart_store``, the sweeps' ``SweepStore``) and a rerun computes only the rows it
+lacks. The reference is the same chart computed without interruption (every cell is
+computed alone, so the result must not depend on where the run stopped)."""
+
+import numpy as np
+import pytest
+from conftest import TINY_CHART
+
+from legjax import cli
+from legjax.cube import store
+from legjax.theory import chart
+
+THREE_ROWS = TINY_CHART.replace("vbar = [0.5, 0.9]", "vbar = [0.3, 0.5, 0.9]")
+
+
+def _cfg(tmp_path, text=THREE_ROWS):
+    path = tmp_path / "chart.toml"
+    path.write_text(text)
+    return path
+
+
+def _stop_after(rows: int):
+    def progress(done, total):
+        if done >= rows:
+            raise KeyboardInterrupt
+
+    return progress
+
+
+def _count_cells(monkeypatch) -> list:
+    calls: list = []
+    real = chart.classify
+
+    def counting(*a, **k):
+        calls.append(a[1])
+        return real(*a, **k)
+
+    monkeypatch.setattr(chart, "classify", counting)
+    return calls
+
+
+def _same(a, b):
+    assert set(a.data_vars) == set(b.data_vars)
+    for name in a.data_vars:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+
+
+def test_a_resumed_chart_computes_only_the_missing_rows_and_equals_an_uninterrupted_one(
+    tmp_path, monkeypatch
+):
+    """Bugs caught: finished rows recomputed on resume, lost, put in the wrong place, or
+    changed by the round trip through the store (the signature labels, a bool read back as
+    an int). Stopped after 2 of 3 rows; the rerun must classify the 2 cells of row 3 only."""
+    cfg = chart.load_chart_config(_cfg(tmp_path))
+    full = chart.run_chart(cfg)
+    out = tmp_path / "c.nc"
+    with pytest.raises(KeyboardInterrupt):
+        chart.run_chart(cfg, progress=_stop_after(2), store=chart.chart_store(out, cfg))
+    assert chart.chart_store(out, cfg).done() == {0, 1}
+    calls = _count_cells(monkeypatch)
+    resumed = chart.run_chart(cfg, store=chart.chart_store(out, cfg))
+    assert calls == [0.9, 0.9]  # row 3 (vbar 0.9), its two alphas
+    _same(resumed, full)
+
+
+def test_the_cli_resumes_a_chart_and_removes_its_rows_when_done(tmp_path, monkeypatch,
+                                                                capsys):  # fmt: skip
+    """Bugs caught: `legjax chart` ignoring the rows of an interrupted run (recomputing a
+    chart of hours from scratch), or leaving OUT.parts/ behind once the chart is written."""
+    path, out = _cfg(tmp_path), tmp_path / "c.nc"
+    cfg = chart.load_chart_config(path)
+    with pytest.raises(KeyboardInterrupt):
+        chart.run_chart(cfg, progress=_stop_after(1), store=chart.chart_store(out, cfg))
+    calls = _count_cells(monkeypatch)
+    assert cli.main(["chart", str(path), "-o", str(out), "-v"]) == 0
+    assert "resuming" in capsys.readouterr().err
+    assert sorted(calls) == [0.5, 0.5, 0.9, 0.9]
+    assert not store.parts_dir(out).exists()
+    import legjax
+
+    _same(legjax.open_cube(out), chart.run_chart(cfg))
+
+
+def test_rows_of_another_chart_config_are_refused_in_one_line(tmp_path, capsys):
+    """Bug caught: a rerun with another config (here nx) mixing the old config's rows into
+    the new chart. Expected: exit 2, one line naming --overwrite; --overwrite discards them."""
+    path, out = _cfg(tmp_path), tmp_path / "c.nc"
+    cfg = chart.load_chart_config(path)
+    with pytest.raises(KeyboardInterrupt):
+        chart.run_chart(cfg, progress=_stop_after(1), store=chart.chart_store(out, cfg))
+    capsys.readouterr()
+    assert cli.main(["chart", str(path), "-o", str(out), "--set", "chart.nx=13"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--overwrite" in err
+    args = ["chart", str(path), "-o", str(out), "-q", "--set", "chart.nx=13", "--overwrite"]
+    assert cli.main(args) == 0

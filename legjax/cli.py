@@ -418,6 +418,7 @@ def _reproduce(args) -> int:
 
     out = args.output or (reproduce.DOCS_IMG if args.gallery else
                           "results/beyond" if args.beyond else "results/reproduce")  # fmt: skip
+    args.out_path = "" if args.gallery else out  # for the interrupt message
     try:
         if args.gallery:
             n = len(reproduce.gallery(out, quick=args.quick, progress=progress))
@@ -876,10 +877,15 @@ def _main(argv: list[str]) -> int:
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
+        out = str(getattr(args, "out_path", ""))
+        if args.verb == "reproduce" and out:
+            print(f"legjax: interrupted; the finished rows of its charts are kept in "
+                  f"{out}/.chart-*.nc.parts/: rerun the same command to resume",
+                  file=sys.stderr)  # fmt: skip
+            return 130
         unit = {"sweep": "chunks", "chart": "rows"}.get(args.verb)
         kept = (f" (finished {unit} are kept in OUT.parts/: rerun the same command to resume)"
                 if unit else "")  # fmt: skip
-        out = str(getattr(args, "out_path", ""))
         if args.verb == "sweep" and out.lower().endswith(".zarr"):
             print(f"legjax: interrupted; {out} holds the finished chunks (done = 1): rerun "
                   "the same command to resume", file=sys.stderr)  # fmt: skip

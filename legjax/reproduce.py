@@ -16,6 +16,7 @@ shows (``GALLERY``) into ``docs/img/``.
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -124,11 +125,11 @@ def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Pat
     quick_set = QUICK_CHART if mechanism < 3 else QUICK_CHART_M3
     cfg = chart.load_chart_config(CONFIGS / f"chart_m{mechanism}.toml",
                                   [*(quick_set if quick else ()), *sets])  # fmt: skip
-    # finished rows are kept in a hidden row store of this config until the chart is done,
-    # so an interrupted run (the full M3 chart takes hours) resumes where it stopped
+    # finished rows are kept in a hidden row store of this config until the whole run is
+    # done (``reproduce``), so an interrupted run (the full M3 chart takes hours) reads every
+    # chart it finished and resumes the one it was in
     store = chart.chart_store(out / f".chart-{cfg.hash()[:16]}.nc", cfg)
     charts[mechanism] = ds = chart.run_chart(cfg, store=store)
-    store.remove()
     return Path(chart_plot.plot_chart(ds, out / f"fig{mechanism + 3}_A.png"))
 
 
@@ -287,6 +288,8 @@ def reproduce(out_dir, *, quick: bool = False, progress=None,
         if progress is not None:
             progress(k, len(todo), name)
     (out / "timings.txt").write_text("\n".join(lines) + "\n")
+    for parts in out.glob(".chart-*.nc.parts"):  # the charts' row stores (``_chart``)
+        shutil.rmtree(parts, ignore_errors=True)
     return done
 
 
@@ -319,7 +322,6 @@ def gallery(out_dir=DOCS_IMG, *, quick: bool = False, progress=None) -> list[Pat
     """Write exactly the README's gallery images (``GALLERY``) into ``out_dir`` (default
     ``docs/img/``), replacing them; the other panels their builders draw stay in a temporary
     folder. ``progress(done, total, name)`` after each figure. Returns the paths written."""
-    import shutil
     import tempfile
 
     out = Path(out_dir)

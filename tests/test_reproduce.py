@@ -15,3 +15,4 @@ def test_reproduce_quick_writes_every_panel(tmp_path, capsys):
     timings = (out / "timings.txt").read_text().splitlines()
     assert [line.split("\t")[0] for line in timings] == [n for n, _ in reproduce.panels(True)]
     assert "wrote 24 panels" in capsys.readouterr().out
+    assert list(out.glob(".chart-*")) == []  # the charts' row stores go once the run is done

@@ -20,10 +20,12 @@ import concurrent.futures as cf
 import copy
 import dataclasses
 import datetime
+import logging
 import math
 import multiprocessing
 import os
 import tomllib
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -35,6 +37,8 @@ import numpy as np
 from legjax import config as _config
 from legjax.config import ConfigError
 from legjax.theory.cycle import _SAFETY, Fl, Undecided, _root
+
+log = logging.getLogger("legjax")
 
 STARTS = ("retraction", "protraction")
 STATUS = ("finite", "limit", "periodic", "none", "chatter")  # later = reported over earlier
@@ -249,7 +253,7 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
     kw = dict(nx=cfg.nx, n_max=cfg.n_max, band=cfg.band, **cfg.geom)
     rows: list = [None] * nv
     for i in store.done() if store is not None else ():
-        rows[i] = store.read(i)
+        rows[i] = _read_row(store, i, len(cfg.alpha))
     todo = [i for i in range(nv) if rows[i] is None]
     done = nv - len(todo)
     if progress and done:
@@ -276,6 +280,19 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
             for f in cf.as_completed(futures):
                 finish(futures[f], f.result())
     return rows
+
+
+def _read_row(store, i: int, n_alpha: int) -> dict[str, np.ndarray] | None:
+    """Row ``i`` from the store, or None (to compute it again) when its file cannot be read
+    or lacks a field (truncated by a power loss, or from another build)."""
+    try:
+        row = store.read(i)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        row = None
+    if row is None or any(f not in row or len(row[f]) != n_alpha for f in ROW_FIELDS):
+        log.warning("%s: row %d unreadable, computed again", store.dir, i)
+        return None
+    return row
 
 
 def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = None,
@@ -355,4 +372,23 @@ def chart_store(out, cfg: ChartConfig, *, overwrite: bool = False):
     from legjax.cube.store import SweepStore
 
     na = len(cfg.alpha)
-    return SweepStore(out, cfg, len(cfg.vbar) * na, na, overwrite=overwrite)
+    return SweepStore(out, _RowKey(cfg), len(cfg.vbar) * na, na, overwrite=overwrite)
+
+
+@dataclass(frozen=True)
+class _RowKey:
+    """A row store's key: the chart config, the row fields and the legjax version (rows of
+    another build are not mixed into a chart)."""
+
+    cfg: ChartConfig
+
+    def hash(self) -> str:
+        import hashlib
+
+        from legjax._version import __version__
+
+        text = f"{self.cfg.hash()} rows {','.join(ROW_FIELDS)} legjax {__version__}"
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def toml(self) -> str:
+        return self.cfg.toml()

@@ -56,9 +56,9 @@ def test_another_program_or_dtype_is_never_served_a_cached_one(cache):
         z = _poly(3.0)(x.astype(np.float32))
     assert y.dtype == np.float64 and z.dtype == np.float32
     np.testing.assert_array_equal(y, 3.0 * x + 1.0)
-    # x * 3 in float32 is one program in or out of the x64 scope (the same StableHLO): it
-    # is shared on disk, as it should be; x * 5 and the float64 x * 3 are entries of their own
-    assert len(list(cache.glob("*" + progcache.SUFFIX))) == 3
+    # four programs: the JAX configuration is part of the key, so even x * 3 in float32
+    # inside the x64 scope (the same StableHLO as outside) is an entry of its own
+    assert len(list(cache.glob("*" + progcache.SUFFIX))) == 4
 
 
 def test_a_corrupt_entry_is_compiled_again_and_replaced(cache, no_compile):
@@ -112,9 +112,14 @@ def test_the_exact_engine_gives_identical_runs_from_a_cached_program(cache, no_c
     process, every field bit for bit."""
     cfg = exact_pair_cfg(1, [-0.5], vbar=(0.4, 0.8))
     args, _, n_cycles = exact.pair_grid(cfg)
+
+    def fresh_process():  # no kernel in memory (an earlier test may have compiled it)
+        monkeypatch.setattr(exact, "_CACHE", {})
+        simulate._kernel_fn.cache_clear()
+
+    fresh_process()
     first = exact.run_chunks(args, n_cycles, chunk_size=64)
-    monkeypatch.setattr(exact, "_CACHE", {})  # a fresh process: no kernel in memory
-    simulate._kernel_fn.cache_clear()
+    fresh_process()
     no_compile()
     again = exact.run_chunks(args, n_cycles, chunk_size=64)
     assert first.keys() == again.keys()
@@ -130,3 +135,90 @@ def test_a_call_inside_the_x64_scope_is_keyed_apart_from_one_outside(cache):
     assert f(x).dtype == np.float32
     with jax.enable_x64(True):
         assert f(x) == 2.0**-30
+
+
+def _run_in_fresh_process(tmp_path, env_extra: dict) -> dict:
+    """A child process calling one cached program: its result and how often it compiled."""
+    import json
+    import subprocess
+    import sys
+
+    script = """
+import json, sys
+import jax, jax.numpy as jnp, numpy as np
+from legjax.engine import progcache
+n = [0]
+real = jax.stages.Lowered.compile
+def counting(self, *a, **k):
+    n[0] += 1
+    return real(self, *a, **k)
+jax.stages.Lowered.compile = counting
+y = np.linspace(0, 1, 64, dtype=np.float32) + np.float32(1e-3)
+f = progcache.CachedJit(jax.jit(lambda y: jnp.sum(y * 1e7) - jnp.sum(y) * 1e7))
+print(json.dumps({"value": float(f(y)), "compiles": n[0]}))
+"""
+    env = {**os.environ, "LEGJAX_PROGRAM_CACHE": str(tmp_path / "programs"), **env_extra}
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env,
+                       check=True)  # fmt: skip
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_compiler_flags_are_part_of_the_key(tmp_path):
+    """Bug caught (found in review): XLA_FLAGS missing from the disk key, so a program
+    compiled with fast math in one process was loaded by a process without it and gave
+    another sum. Expected: the second process without flags compiles its own program and
+    gets what a third, cache-free process gets; a fourth like it loads it (0 compiles)."""
+    fast = {"XLA_FLAGS": "--xla_cpu_enable_fast_math=true"}
+    _run_in_fresh_process(tmp_path, fast)
+    plain = _run_in_fresh_process(tmp_path, {"XLA_FLAGS": ""})
+    ref = _run_in_fresh_process(tmp_path, {"XLA_FLAGS": "", "LEGJAX_PROGRAM_CACHE": "off"})
+    again = _run_in_fresh_process(tmp_path, {"XLA_FLAGS": ""})
+    assert plain["compiles"] == 1 and plain["value"] == ref["value"]
+    assert again == {"value": ref["value"], "compiles": 0}
+
+
+def test_a_weak_scalar_and_a_strong_one_are_keyed_apart(cache):
+    """Bug caught (found in review): weak types missing from the in-memory key, so a
+    strongly typed float32 scalar reused the program traced for a weak one and the result
+    took the array's float16. Expected dtypes: JAX's promotion rules."""
+    f = progcache.CachedJit(jax.jit(lambda a, b: a * b))
+    h = np.ones(3, np.float16)
+    assert f(jnp.asarray(2.0), h).dtype == np.float16  # weak scalar: the array's type
+    assert f(jnp.asarray(2.0, dtype=np.float32), h).dtype == np.float32
+
+
+def test_under_a_transformation_the_call_goes_to_jit(cache):
+    """Bug caught (found in review): a CachedJit inside jax.jit, vmap or grad (or under
+    disable_jit) raising, where the jax.jit it stands for composes. Expected: d/dx 3x^2 + 1
+    = 6x, by hand."""
+    f = progcache.CachedJit(jax.jit(lambda x: 3.0 * x * x + 1.0))
+    assert float(jax.grad(f)(2.0)) == 12.0
+    np.testing.assert_array_equal(jax.vmap(f)(np.arange(3.0)), 3.0 * np.arange(3.0) ** 2 + 1)
+    with jax.disable_jit():
+        assert float(f(1.0)) == 4.0
+
+
+def test_a_read_only_cache_still_serves_its_entries(cache, no_compile, monkeypatch):
+    """Bug caught (found in review): the access-time update raising on a read-only cache
+    and the loaded program thrown away, so every process compiled again."""
+    x = np.arange(4.0)
+    _poly(7.0)(x)
+
+    def read_only(*a, **k):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(os, "utime", read_only)
+    no_compile()
+    np.testing.assert_array_equal(_poly(7.0)(x), 7.0 * x + 1.0)
+
+
+def test_a_directory_others_may_write_to_is_not_used(tmp_path, monkeypatch, caplog):
+    """Bug caught: unpickling entries from a directory another user could have written
+    (code execution in the user's process). Expected: a warning, nothing read or written."""
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o777)
+    shared.chmod(0o777)
+    monkeypatch.setenv("LEGJAX_PROGRAM_CACHE", str(shared))
+    np.testing.assert_array_equal(_poly(3.0)(np.ones(2)), np.full(2, 4.0))
+    assert list(shared.iterdir()) == []
+    assert "writable by others" in caplog.text

@@ -95,3 +95,34 @@ def test_rows_of_another_chart_config_are_refused_in_one_line(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "--overwrite" in err
     args = ["chart", str(path), "-o", str(out), "-q", "--set", "chart.nx=13", "--overwrite"]
     assert cli.main(args) == 0
+
+
+def test_an_unreadable_row_is_computed_again(tmp_path, monkeypatch):
+    """Bug caught (found in review): a truncated row file (a power loss before the data
+    reached the disk) ending every rerun in a traceback. Expected: that row is classified
+    again, the others read, and the chart equals an uninterrupted one."""
+    cfg = chart.load_chart_config(_cfg(tmp_path))
+    out = tmp_path / "c.nc"
+    chart.run_chart(cfg, store=chart.chart_store(out, cfg))  # every row stored
+    chart.chart_store(out, cfg).path(1).write_bytes(b"")
+    calls = _count_cells(monkeypatch)
+    again = chart.run_chart(cfg, store=chart.chart_store(out, cfg))
+    assert calls == [0.5, 0.5]
+    monkeypatch.undo()
+    _same(again, chart.run_chart(cfg))
+
+
+def test_reproduce_keeps_a_finished_chart_until_the_run_is_done(tmp_path, monkeypatch):
+    """Bug caught (found in review): reproduce deleting a chart's rows as soon as that chart
+    was computed, so a run stopped in a later panel recomputed every chart (hours for the
+    full M3 chart). Expected: a second build of the same panel classifies nothing."""
+    from legjax import reproduce
+
+    sets = ["chart.vbar.num=2", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
+            "chart.workers=1"]  # fmt: skip
+    monkeypatch.setattr(reproduce, "QUICK_CHART", sets)
+    reproduce._chart(tmp_path, True, 1, {})
+    assert len(list(tmp_path.glob(".chart-*.nc.parts"))) == 1
+    calls = _count_cells(monkeypatch)
+    reproduce._chart(tmp_path, True, 1, {})
+    assert calls == []

@@ -101,6 +101,7 @@ def _parser() -> argparse.ArgumentParser:
                        "results/reproduce unless -o. The full run (the shipped configs) "
                        "takes an estimated 3 to 5 hours on 2 cores, nearly all of it the "
                        "400 x 400 M3 chart (docs/reproduction.md); --quick about 1 minute. "
+                       "An interrupted run resumes its charts where it stopped. "
                        "Ends with a table of wall times per figure.")  # fmt: skip
     r.add_argument("--quick", action="store_true", help="reduced grids: about 1 minute on 2 "
                    "cores (run in CI)")  # fmt: skip

@@ -842,6 +842,7 @@ def main(argv: list[str] | None = None) -> int:
     ends quietly with ``EXIT_BROKEN_PIPE`` (the recipe of Python's ``signal`` docs: stdout
     pointed at devnull, so the interpreter's final flush cannot raise again)."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    saved = log.handlers[:], log.propagate, log.level  # main() called from Python: restored
     try:
         rc = _main(argv)
         sys.stdout.flush()
@@ -852,6 +853,9 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError):  # stdout without a file descriptor (a test's capture)
             pass
         return EXIT_BROKEN_PIPE
+    finally:
+        log.handlers[:], log.propagate = saved[0], saved[1]
+        log.setLevel(saved[2])
     return rc
 
 

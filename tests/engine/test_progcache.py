@@ -3,6 +3,7 @@ the executable instead of compiling, never gets another program's, and a broken 
 a compile, never a result. "A later process" is a fresh ``CachedJit`` (its in-memory table
 empty) with ``Lowered.compile`` made to fail, so a test passes only if the disk served it."""
 
+import logging
 import os
 
 import jax
@@ -212,13 +213,21 @@ def test_a_read_only_cache_still_serves_its_entries(cache, no_compile, monkeypat
     np.testing.assert_array_equal(_poly(7.0)(x), 7.0 * x + 1.0)
 
 
-def test_a_directory_others_may_write_to_is_not_used(tmp_path, monkeypatch, caplog):
+def test_a_directory_others_may_write_to_is_not_used(tmp_path, monkeypatch):
     """Bug caught: unpickling entries from a directory another user could have written
     (code execution in the user's process). Expected: a warning, nothing read or written."""
     shared = tmp_path / "shared"
     shared.mkdir(mode=0o777)
     shared.chmod(0o777)
     monkeypatch.setenv("LEGJAX_PROGRAM_CACHE", str(shared))
-    np.testing.assert_array_equal(_poly(3.0)(np.ones(2)), np.full(2, 4.0))
+    seen: list[str] = []
+    catch = logging.Handler()
+    catch.emit = lambda record: seen.append(record.getMessage())
+    logger = logging.getLogger("legjax")
+    logger.addHandler(catch)
+    try:
+        np.testing.assert_array_equal(_poly(3.0)(np.ones(2)), np.full(2, 4.0))
+    finally:
+        logger.removeHandler(catch)
     assert list(shared.iterdir()) == []
-    assert "writable by others" in caplog.text
+    assert any("writable by others" in m for m in seen)

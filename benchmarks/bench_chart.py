@@ -12,6 +12,10 @@ the same process by
   enclosures of the release before the guarded-float fixes (``fmax``/``fmin`` taking the max
   of both bounds, re-anchoring above 2^-40, no jump), whose cells fall back to whole-cell
   rationals far more often;
+  or a git revision (``--against main``, ``--against HEAD~3``): the theory package as
+  shipped there (``git archive`` into a temporary directory, run in a child process on the
+  same cells, the two alternating), whose every walk is also compared bit for bit
+  (``digest``: every piece's float values *and* error bounds, both starts, Sigma and Sigma*);
 - ``exact`` (``--exact``): every cell in rationals (``Fraction(float)`` inputs), the
   reference both must equal; slow (seconds per M3 cell).
 
@@ -33,12 +37,18 @@ Usage::
     python benchmarks/bench_chart.py --quick         # 8 cells per mechanism
     python benchmarks/bench_chart.py --cells 100 --mech 1 --exact
     python benchmarks/bench_chart.py --grid 10 --mech 3 --compare  # cost per alpha row
+    python benchmarks/bench_chart.py --cells 40 --against main      # against a git revision
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
 import time
 from fractions import Fraction
 
@@ -47,7 +57,7 @@ import numpy as np
 from legjax.theory import chart, cycle, returnmap
 
 FIELDS = ("iterations", "pieces_first", "pieces_asymptotic", "signature", "status", "period",
-          "multiple_stepping")  # fmt: skip
+          "multiple_stepping", "compression", "exact_fallback")  # fmt: skip
 RANGES = {1: (-2.0, -0.005, 60), 2: (0.005, 2.5, 60), 3: (0.005, 2.5, 120)}
 GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 
@@ -119,6 +129,8 @@ def _timed(mech: int, cells, before, repeat: int) -> tuple[list[dict], list[dict
         for which in order:
             if which == "now":
                 got = run(mech, cells)
+            elif isinstance(before, _Rev):
+                got = before(mech, cells)
             else:
                 with before():
                     got = run(mech, cells)
@@ -165,6 +177,78 @@ def grid(mech: int, n: int, compare: bool = False) -> None:
               f" cells differing {bad}")  # fmt: skip
 
 
+def _num(v):
+    """A number as plain floats: (value, bound) for a guarded float, nested for forms."""
+    if isinstance(v, cycle.Fl):
+        return ("Fl", v.v, v.e)
+    if isinstance(v, tuple):
+        return tuple(_num(u) for u in v)
+    return repr(v)
+
+
+def digest(mech: int, cells) -> list:
+    """Every piece of every guarded walk of each cell (first return and Sigma*, both starts),
+    its numbers as (value, bound) floats: equal digests are bit-identical walks."""
+    _, _, n_max = RANGES[mech]
+    out = []
+    for v, a in cells:
+        _clear()
+        g = returnmap.geometry(mech, cycle.Fl(v), cycle.Fl(a),
+                               **{k: cycle.Fl(x) for k, x in GEOM.items()})  # fmt: skip
+        walks = []
+        for prot in (False, True):
+            for n, detect in ((1, False), (n_max, True)):
+                try:
+                    ps = returnmap._walk(g, prot, n, detect, 64, 4096)
+                except cycle.Undecided as e:
+                    walks.append(("Undecided", type(e).__name__))
+                    continue
+                walks.append(tuple(
+                    (_num(p.lo), _num(p.hi), _num(p.slope), _num(p.intercept), p.protracting,
+                     p.sequence, p.onsets, _num(tuple(p.onset_time) if p.onset_time else None),
+                     p.chatter, p.status, p.l, p.q, p.cycles, p.phase_l,
+                     None if p.lo_form is None else p.lo_form[:3] + p.lo_form[4:])
+                    for p in ps))  # fmt: skip
+        out.append(walks)
+    return out
+
+
+def _worker(path: str) -> int:
+    """Child process of ``--against REV``: run the job in ``path`` with the package found on
+    PYTHONPATH (the archived revision) and write the results back there."""
+    if not cycle.__file__.startswith(os.environ["PYTHONPATH"]):
+        raise SystemExit(f"--worker: legjax imported from {cycle.__file__}, not the archive")
+    with open(path, "rb") as f:
+        mech, cells, what = pickle.load(f)
+    run(mech, cells[:1])  # warm-up, as in the parent
+    got = digest(mech, cells) if what == "digest" else run(mech, cells)
+    with open(path, "wb") as f:
+        pickle.dump(got, f)
+    return 0
+
+
+class _Rev:
+    """The theory package of git revision ``rev``, run in a child process (``--against``)."""
+
+    def __init__(self, rev: str):
+        root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True,
+                              text=True, check=True).stdout.strip()  # fmt: skip
+        self.dir = tempfile.TemporaryDirectory(prefix="bench_chart_")
+        tar = subprocess.run(["git", "-C", root, "archive", rev, "legjax"],
+                             capture_output=True, check=True).stdout  # fmt: skip
+        subprocess.run(["tar", "-x", "-C", self.dir.name], input=tar, check=True)
+
+    def __call__(self, mech: int, cells, what: str = "run"):
+        job = os.path.join(self.dir.name, "job.pkl")
+        with open(job, "wb") as f:
+            pickle.dump((mech, cells, what), f)
+        env = {**os.environ, "PYTHONPATH": self.dir.name}
+        subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", job], env=env,
+                       check=True)  # fmt: skip
+        with open(job, "rb") as f:
+            return pickle.load(f)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="8 cells per mechanism")
@@ -175,10 +259,14 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", type=int, default=0, metavar="N", help="time an N x N grid")
     ap.add_argument("--compare", action="store_true", help="--grid: also every cycle run")
     ap.add_argument("--repeat", type=int, default=2, help="runs per cell and path (least)")
-    ap.add_argument("--against", choices=sorted(BEFORE), default="iterate",
+    ap.add_argument("--against", default="iterate",
                     help="the 'before' path (iterate: every cycle run; enclosures: the "
-                    "loose enclosures of the release before)")  # fmt: skip
+                    "loose enclosures of the release before; else a git revision, run in a "
+                    "child process and compared bit for bit)")  # fmt: skip
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.worker:
+        return _worker(args.worker)
     if args.grid:
         for mech in args.mech:
             grid(mech, args.grid, args.compare)
@@ -186,6 +274,7 @@ def main(argv=None) -> int:
     n = 8 if args.quick else args.cells
     if n < 1:
         ap.error("--cells must be >= 1")
+    before = BEFORE[args.against] if args.against in BEFORE else _Rev(args.against)
     rows = []
     for mech in args.mech:
         lo, hi, _ = RANGES[mech]
@@ -193,7 +282,12 @@ def main(argv=None) -> int:
         cells = [(float(v), float(a)) for v, a in
                  zip(rng.uniform(0.0025, 1.0, n), rng.uniform(lo, hi, n), strict=True)]  # fmt: skip
         run(mech, cells[:1])  # warm-up (imports, first-call costs): not timed
-        now, old = _timed(mech, cells, BEFORE[args.against], args.repeat)
+        now, old = _timed(mech, cells, before, args.repeat)
+        if isinstance(before, _Rev):
+            walks = sum(x != y for x, y in zip(digest(mech, cells), before(mech, cells, "digest"),
+                                               strict=True))  # fmt: skip
+            print(f"M{mech}: cells whose walks differ from {args.against} bit for bit "
+                  f"(values or bounds): {walks}", flush=True)
         ref = run(mech, cells, exact=True) if args.exact else old
         t_now, t_old = (sum(r["seconds"] for r in rs) for rs in (now, old))
         row = [f"M{mech}", str(n), f"{n / t_old:.1f}", f"{n / t_now:.1f}", f"{t_old / t_now:.1f}x",

@@ -286,8 +286,11 @@ def main(argv=None) -> int:
         if isinstance(before, _Rev):
             walks = sum(x != y for x, y in zip(digest(mech, cells), before(mech, cells, "digest"),
                                                strict=True))  # fmt: skip
-            print(f"M{mech}: cells whose walks differ from {args.against} bit for bit "
-                  f"(values or bounds): {walks}", flush=True)
+            print(
+                f"M{mech}: cells whose walks differ from {args.against} bit for bit "
+                f"(values or bounds): {walks}",
+                flush=True,
+            )
         ref = run(mech, cells, exact=True) if args.exact else old
         t_now, t_old = (sum(r["seconds"] for r in rs) for rs in (now, old))
         row = [f"M{mech}", str(n), f"{n / t_old:.1f}", f"{n / t_now:.1f}", f"{t_old / t_now:.1f}x",

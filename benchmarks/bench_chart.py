@@ -12,9 +12,10 @@ the same process by
   enclosures of the release before the guarded-float fixes (``fmax``/``fmin`` taking the max
   of both bounds, re-anchoring above 2^-40, no jump), whose cells fall back to whole-cell
   rationals far more often;
-  or a git revision (``--against main``, ``--against HEAD~3``): the theory package as
-  shipped there (``git archive`` into a temporary directory, run in a child process on the
-  same cells, the two alternating), whose every walk is also compared bit for bit
+  or a git revision (``--against main``, ``--against HEAD~3``): the package as shipped
+  there (``git archive`` into a temporary directory, imported beside this one as
+  ``legjax_rev``, the two alternating cell by cell), whose every walk is also compared bit
+  for bit
   (``digest``: every piece's float values *and* error bounds, both starts, Sigma and Sigma*);
 - ``exact`` (``--exact``): every cell in rationals (``Fraction(float)`` inputs), the
   reference both must equal; slow (seconds per M3 cell).
@@ -45,7 +46,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import pickle
+import re
 import subprocess
 import sys
 import tempfile
@@ -98,47 +99,56 @@ def iterate():
 BEFORE = {"iterate": iterate, "enclosures": enclosures}
 
 
-def _clear():
+def _clear(rm=returnmap):
     """Walks and exact shadows are cached per geometry: each path starts cold."""
-    returnmap._walk_cached.cache_clear()
-    returnmap._shadow.cache_clear()
+    rm._walk_cached.cache_clear()
+    rm._shadow.cache_clear()
 
 
-def run(mech: int, cells, exact: bool = False) -> list[dict]:
+def run(mech: int, cells, exact: bool = False, mods=None) -> list[dict]:
+    """Classify ``cells``, each from cold caches; mods: (chart, returnmap) modules to use
+    (default: this tree's; ``--against REV``: the revision's)."""
+    ch, rm = mods or (chart, returnmap)
     lo, hi, n_max = RANGES[mech]
     kw = dict(nx=2001, n_max=n_max, band=0.05)
     out = []
     for v, a in cells:
-        _clear()
+        _clear(rm)
         t0 = time.perf_counter()
         if exact:
             g = {k: Fraction(x) for k, x in GEOM.items()}
-            r = chart.classify(mech, Fraction(v), Fraction(a), **kw, **g)
+            r = ch.classify(mech, Fraction(v), Fraction(a), **kw, **g)
         else:
-            r = chart.classify(mech, v, a, **kw, **GEOM)
+            r = ch.classify(mech, v, a, **kw, **GEOM)
         out.append({**r, "seconds": time.perf_counter() - t0})
     return out
 
 
 def _timed(mech: int, cells, before, repeat: int) -> tuple[list[dict], list[dict]]:
     """(now, before) results, each cell's time the least of ``repeat`` runs, the two paths
-    alternating (a loaded machine's drift hits both alike)."""
+    alternating (a loaded machine's drift hits both alike): cell by cell for a git
+    revision, run by run for the patched paths."""
     now = old = None
     for i in range(repeat):
         order = ("now", "before") if i % 2 == 0 else ("before", "now")
-        for which in order:
-            if which == "now":
-                got = run(mech, cells)
-            elif isinstance(before, _Rev):
-                got = before(mech, cells)
-            else:
-                with before():
-                    got = run(mech, cells)
-            prev = now if which == "now" else old
-            if prev is not None:
-                got = [{**g, "seconds": min(g["seconds"], p["seconds"])}
-                       for g, p in zip(got, prev, strict=True)]  # fmt: skip
-            now, old = (got, old) if which == "now" else (now, got)
+        if isinstance(before, _Rev):
+            pairs = [[None, None] for _ in cells]
+            for j, c in enumerate(cells):
+                for which in order if j % 2 == 0 else order[::-1]:
+                    k = which == "before"
+                    pairs[j][k] = run(mech, [c], mods=before.mods if k else None)[0]
+            got_now, got_old = [p[0] for p in pairs], [p[1] for p in pairs]
+        else:
+            got_now = run(mech, cells) if order[0] == "now" else None
+            with before():
+                got_old = run(mech, cells)
+            got_now = got_now or run(mech, cells)
+        if now is not None:
+            got_now = [{**g, "seconds": min(g["seconds"], p["seconds"])}
+                       for g, p in zip(got_now, now, strict=True)]  # fmt: skip
+            got_old = [{**g, "seconds": min(g["seconds"], p["seconds"])}
+                       for g, p in zip(got_old, old, strict=True)]  # fmt: skip
+        now, old = got_now, got_old
     return now, old
 
 
@@ -177,35 +187,32 @@ def grid(mech: int, n: int, compare: bool = False) -> None:
               f" cells differing {bad}")  # fmt: skip
 
 
-def _num(v):
-    """A number as plain floats: (value, bound) for a guarded float, nested for forms."""
-    if isinstance(v, cycle.Fl):
-        return ("Fl", v.v, v.e)
-    if isinstance(v, tuple):
-        return tuple(_num(u) for u in v)
-    return repr(v)
-
-
-def digest(mech: int, cells) -> list:
+def digest(mech: int, cells, mods=None) -> list:
     """Every piece of every guarded walk of each cell (first return and Sigma*, both starts),
     its numbers as (value, bound) floats: equal digests are bit-identical walks."""
+    cy, rm = mods or (cycle, returnmap)
     _, _, n_max = RANGES[mech]
+
+    def num(v):
+        if isinstance(v, cy.Fl):
+            return ("Fl", v.v, v.e)
+        return tuple(num(u) for u in v) if isinstance(v, tuple) else repr(v)
+
     out = []
     for v, a in cells:
-        _clear()
-        g = returnmap.geometry(mech, cycle.Fl(v), cycle.Fl(a),
-                               **{k: cycle.Fl(x) for k, x in GEOM.items()})  # fmt: skip
+        _clear(rm)
+        g = rm.geometry(mech, cy.Fl(v), cy.Fl(a), **{k: cy.Fl(x) for k, x in GEOM.items()})
         walks = []
         for prot in (False, True):
             for n, detect in ((1, False), (n_max, True)):
                 try:
-                    ps = returnmap._walk(g, prot, n, detect, 64, 4096)
-                except cycle.Undecided as e:
+                    ps = rm._walk(g, prot, n, detect, 64, 4096)
+                except cy.Undecided as e:
                     walks.append(("Undecided", type(e).__name__))
                     continue
                 walks.append(tuple(
-                    (_num(p.lo), _num(p.hi), _num(p.slope), _num(p.intercept), p.protracting,
-                     p.sequence, p.onsets, _num(tuple(p.onset_time) if p.onset_time else None),
+                    (num(p.lo), num(p.hi), num(p.slope), num(p.intercept), p.protracting,
+                     p.sequence, p.onsets, num(tuple(p.onset_time) if p.onset_time else None),
                      p.chatter, p.status, p.l, p.q, p.cycles, p.phase_l,
                      None if p.lo_form is None else p.lo_form[:3] + p.lo_form[4:])
                     for p in ps))  # fmt: skip
@@ -213,40 +220,35 @@ def digest(mech: int, cells) -> list:
     return out
 
 
-def _worker(path: str) -> int:
-    """Child process of ``--against REV``: run the job in ``path`` with the package found on
-    PYTHONPATH (the archived revision) and write the results back there."""
-    if not cycle.__file__.startswith(os.environ["PYTHONPATH"]):
-        raise SystemExit(f"--worker: legjax imported from {cycle.__file__}, not the archive")
-    with open(path, "rb") as f:
-        mech, cells, what = pickle.load(f)
-    run(mech, cells[:1])  # warm-up, as in the parent
-    got = digest(mech, cells) if what == "digest" else run(mech, cells)
-    with open(path, "wb") as f:
-        pickle.dump(got, f)
-    return 0
-
-
 class _Rev:
-    """The theory package of git revision ``rev``, run in a child process (``--against``)."""
+    """The legjax package of git revision ``rev`` (``--against``), imported beside this one
+    as ``legjax_rev`` (``git archive`` into a temporary directory, its imports renamed)."""
 
     def __init__(self, rev: str):
+        import importlib
+
         root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True,
                               text=True, check=True).stdout.strip()  # fmt: skip
         self.dir = tempfile.TemporaryDirectory(prefix="bench_chart_")
         tar = subprocess.run(["git", "-C", root, "archive", rev, "legjax"],
                              capture_output=True, check=True).stdout  # fmt: skip
         subprocess.run(["tar", "-x", "-C", self.dir.name], input=tar, check=True)
-
-    def __call__(self, mech: int, cells, what: str = "run"):
-        job = os.path.join(self.dir.name, "job.pkl")
-        with open(job, "wb") as f:
-            pickle.dump((mech, cells, what), f)
-        env = {**os.environ, "PYTHONPATH": self.dir.name}
-        subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", job], env=env,
-                       check=True)  # fmt: skip
-        with open(job, "rb") as f:
-            return pickle.load(f)
+        pkg = os.path.join(self.dir.name, "legjax_rev")
+        os.rename(os.path.join(self.dir.name, "legjax"), pkg)
+        for base, _, files in os.walk(pkg):
+            for name in files:
+                if name.endswith(".py"):
+                    path = os.path.join(base, name)
+                    with open(path) as f:
+                        src = f.read()
+                    src = re.sub(r"\b(from|import) legjax\b", r"\1 legjax_rev", src)
+                    with open(path, "w") as f:
+                        f.write(src)
+        sys.path.insert(0, self.dir.name)
+        mod = {m: importlib.import_module(f"legjax_rev.theory.{m}")
+               for m in ("chart", "cycle", "returnmap")}  # fmt: skip
+        self.mods = (mod["chart"], mod["returnmap"])
+        self.digest_mods = (mod["cycle"], mod["returnmap"])
 
 
 def main(argv=None) -> int:
@@ -261,12 +263,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2, help="runs per cell and path (least)")
     ap.add_argument("--against", default="iterate",
                     help="the 'before' path (iterate: every cycle run; enclosures: the "
-                    "loose enclosures of the release before; else a git revision, run in a "
-                    "child process and compared bit for bit)")  # fmt: skip
-    ap.add_argument("--worker", help=argparse.SUPPRESS)
+                    "loose enclosures of the release before; else a git revision, imported "
+                    "beside this tree and compared bit for bit)")  # fmt: skip
     args = ap.parse_args(argv)
-    if args.worker:
-        return _worker(args.worker)
     if args.grid:
         for mech in args.mech:
             grid(mech, args.grid, args.compare)
@@ -284,8 +283,8 @@ def main(argv=None) -> int:
         run(mech, cells[:1])  # warm-up (imports, first-call costs): not timed
         now, old = _timed(mech, cells, before, args.repeat)
         if isinstance(before, _Rev):
-            walks = sum(x != y for x, y in zip(digest(mech, cells), before(mech, cells, "digest"),
-                                               strict=True))  # fmt: skip
+            theirs = digest(mech, cells, before.digest_mods)
+            walks = sum(x != y for x, y in zip(digest(mech, cells), theirs, strict=True))
             print(
                 f"M{mech}: cells whose walks differ from {args.against} bit for bit "
                 f"(values or bounds): {walks}",

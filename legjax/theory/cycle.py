@@ -230,10 +230,110 @@ class Aff(NamedTuple):
 
 
 _FL0 = Fl(0.0)
+_tnew = tuple.__new__  # a NamedTuple built without its Python-level __new__
+
+
+_FR0 = Fraction(0)
 
 
 def const(v: Num) -> Aff:
-    return Aff(v, _FL0) if type(v) is Fl else Aff(v, v * 0)
+    # (Fraction: v * 0 is Fraction(0) whatever v, so the one zero serves; a float's sign of
+    # zero follows v's, so it is computed)
+    if type(v) is Fl:
+        return _tnew(Aff, (v, _FL0))
+    return _tnew(Aff, (v, _FR0)) if type(v) is Fraction else Aff(v, v * 0)
+
+
+# ---- fused guarded-float kernels -------------------------------------------------------
+# The guarded cycle (``_one_cycle_fl``) and oracle (``Oracle._float_decide``) spend most of
+# their time in Python calls, not arithmetic: an ``Aff`` subtraction was 6-8 calls (the
+# NamedTuple ``__new__``, two ``Fl.__sub__``, ``_two_sum``, ``Fl.__init__``). These do the
+# same float operations, in the same order, on the two components at once: every value and
+# every bound comes out bit for bit as ``Fl``'s operators give it (tests/theory/
+# test_chart_cost.py checks them against the operators on values chosen to hit each case).
+def _aadd(f: Aff, g: Aff) -> Aff:
+    """f + g of two forms of guarded floats (``Fl.__add__`` per component)."""
+    x, y = f
+    u, w = g
+    xv, xe, uv, ue = x.v, x.e, u.v, u.e
+    if xe == 0.0 and ue == 0.0:
+        z = xv + uv
+        bb = z - xv
+        a = Fl(z, abs((xv - (z - bb)) + (uv - bb)))
+    else:
+        z = xv + uv
+        a = Fl(z, xe + ue + _U * abs(z))
+    yv, ye, wv, we = y.v, y.e, w.v, w.e
+    if ye == 0.0 and we == 0.0:
+        z = yv + wv
+        bb = z - yv
+        return _tnew(Aff, (a, Fl(z, abs((yv - (z - bb)) + (wv - bb)))))
+    z = yv + wv
+    return _tnew(Aff, (a, Fl(z, ye + we + _U * abs(z))))
+
+
+def _asub(f: Aff, g: Aff) -> Aff:
+    """f - g of two forms of guarded floats (``Fl.__sub__`` per component: ``_two_sum`` of
+    the negated second operand when both bounds are 0)."""
+    x, y = f
+    u, w = g
+    xv, xe, uv, ue = x.v, x.e, u.v, u.e
+    if xe == 0.0 and ue == 0.0:
+        nv = -uv
+        z = xv + nv
+        bb = z - xv
+        a = Fl(z, abs((xv - (z - bb)) + (nv - bb)))
+    else:
+        z = xv - uv
+        a = Fl(z, xe + ue + _U * abs(z))
+    yv, ye, wv, we = y.v, y.e, w.v, w.e
+    if ye == 0.0 and we == 0.0:
+        nv = -wv
+        z = yv + nv
+        bb = z - yv
+        return _tnew(Aff, (a, Fl(z, abs((yv - (z - bb)) + (nv - bb)))))
+    z = yv - wv
+    return _tnew(Aff, (a, Fl(z, ye + we + _U * abs(z))))
+
+
+def _asubs(f: Aff, c: Fl) -> Aff:
+    """f - c, c a guarded float (``Aff.__sub__`` of a scalar: the constant term only)."""
+    x = f[0]
+    xv, xe, cv, ce = x.v, x.e, c.v, c.e
+    if xe == 0.0 and ce == 0.0:
+        nv = -cv
+        z = xv + nv
+        bb = z - xv
+        return _tnew(Aff, (Fl(z, abs((xv - (z - bb)) + (nv - bb))), f[1]))
+    z = xv - cv
+    return _tnew(Aff, (Fl(z, xe + ce + _U * abs(z)), f[1]))
+
+
+def _ascale(f: Aff, k: Fl) -> Aff:
+    """f * k, k a guarded float (``Fl.__mul__`` per component)."""
+    x, y = f
+    kv, ke = k.v, k.e
+    xv, xe = x.v, x.e
+    z = xv * kv
+    a = Fl(z, abs(xv) * ke + abs(kv) * xe + xe * ke + _U * abs(z))
+    yv, ye = y.v, y.e
+    z = yv * kv
+    return _tnew(Aff, (a, Fl(z, abs(yv) * ke + abs(kv) * ye + ye * ke + _U * abs(z))))
+
+
+def _adiv(f: Aff, k: Fl) -> Aff:
+    """f / k, k a guarded float (``Fl.__truediv__`` per component, Undecided as it is)."""
+    kv, ke = k.v, k.e
+    if not abs(kv) > _SAFETY * ke:
+        raise Undecided("division by a value within its error bound of 0")
+    x, y = f
+    den = abs(kv) - ke
+    xe = x.e
+    z = x.v / kv
+    a = Fl(z, (xe + abs(z) * ke) / den + _U * abs(z))
+    ye = y.e
+    z = y.v / kv
+    return _tnew(Aff, (a, Fl(z, (ye + abs(z) * ke) / den + _U * abs(z))))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -409,10 +509,40 @@ class Oracle:
             return self._exact_decide(h, he)
 
     def _float_decide(self, h: Aff) -> int:
-        r = -h.a / h.b if h.b != 0 else None
-        below = r is not None and r <= self.x
-        v = h.a + h.b * self.x
-        sg = (1 if v > 0 else -1) if v != 0 else (h.b > 0) - (h.b < 0)
+        # r = -h.a / h.b if h.b != 0 else None; below = r <= x; v = h.a + h.b * x; and
+        # sg = (1 if v > 0 else -1) if v != 0 else sign(h.b): ``Fl``'s operators inlined
+        # (the same float operations in the same order, Undecided where they raise it)
+        a, b = h
+        x = self.x
+        av, ae, bv, be, xv, xe = a.v, a.e, b.v, b.e, x.v, x.e
+        if not (be == 0.0 or abs(bv) > _SAFETY * be):
+            raise Undecided(h)  # h.b != 0 too close to call
+        r = None
+        below = False
+        if bv > 0.0 or bv < 0.0:  # (not ``!= 0``: a NaN compares as Fl's sign does)
+            if not abs(bv) > _SAFETY * be:
+                raise Undecided("division by a value within its error bound of 0")
+            rv = -av / bv
+            r = Fl(rv, (ae + abs(rv) * be) / (abs(bv) - be) + _U * abs(rv))
+            d, e = rv - xv, r.e + xe  # r <= x
+            if not (e == 0.0 or abs(d) > _SAFETY * e):
+                raise Undecided(r, x)
+            below = not d > 0
+        z = bv * xv
+        me = abs(bv) * xe + abs(xv) * be + be * xe + _U * abs(z)
+        if ae == 0.0 and me == 0.0:
+            vv = av + z
+            bb = vv - av
+            ve = abs((av - (vv - bb)) + (z - bb))
+        else:
+            vv = av + z
+            ve = ae + me + _U * abs(vv)
+        if not (ve == 0.0 or abs(vv) > _SAFETY * ve):
+            raise Undecided(h)  # v != 0 too close to call
+        if vv > 0.0 or vv < 0.0:
+            sg = 1 if vv > 0 else -1
+        else:
+            sg = (bv > 0) - (bv < 0)
         if below:
             lazy = self._lazy()
             self._raise_lo(r, lambda: -lazy().a / lazy().b)
@@ -521,6 +651,9 @@ def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: in
     x: L2's position at the sender's onset, affine in x0; prot: its color (True = v_p).
     Returns the state at T1, the onsets and the sequence of pieces hit ("s0" is the IAEP).
     """
+    if (type(orc) is Oracle and orc.guarded and type(g.iaep) is Fl and type(x[0]) is Fl
+            and type(x[1]) is Fl):  # fmt: skip
+        return _one_cycle_fl(g, segs, x, prot, orc, max_events)
     iaep, vp, ur = g.iaep, g.vp, g.ur
     onsets: list[Onset] = []
     labels: list[str] = []
@@ -573,5 +706,66 @@ def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: in
         prot, at_start = True, False
         if chat:
             pin()
+    path.append((t, x))
+    return CycleOut(x, prot, tuple(onsets), tuple(labels), tuple(path))
+
+
+def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int):
+    """``one_cycle`` of a guarded probe: the same steps, branches and float operations, on
+    the fused kernels (``_aadd`` ...) and the oracle's ``sign`` (what ``Oracle.lt`` / ``le``
+    call), so every value, bound and decision is the one ``one_cycle`` gives."""
+    iaep, vp, ur = g.iaep, g.vp, g.ur
+    sign = orc.sign
+    top = _tnew(Aff, (iaep, _FL0))  # const(iaep): immutable, so one object serves
+    onsets: list[Onset] = []
+    labels: list[str] = []
+    t = _tnew(Aff, (segs[0].ts, _FL0))
+    events = 0
+    si, at_start, nseg = 0, True, len(segs)
+    path = [(t, x)]
+    rates: dict[int, Fl] = {}
+    while si < nseg:
+        if path[-1][0] is not t:
+            path.append((t, x))
+        sg = segs[si]
+        te = _tnew(Aff, (sg.te, _FL0))
+        if events >= max_events:
+            labels.append("chatter")
+            x, prot, t, si, at_start = top, False, te, si + 1, True
+            continue
+        if prot:
+            t_hit = _aadd(t, _adiv(_asub(top, x), vp))
+            if sign(_asub(t_hit, te)) < 0:
+                t, x, prot, at_start = t_hit, top, False, False
+                labels.append("s0")
+                events += 1
+                continue
+            x = _aadd(x, _ascale(_asub(te, t), vp))
+            t, si, at_start = te, si + 1, True
+            continue
+        p0 = _tnew(Aff, (sg.p0, _FL0))
+        p = _aadd(p0, _ascale(_asubs(t, sg.ts), sg.slope))
+        if sign(_asub(x, p)) <= 0:
+            label = sg.jump if (at_start and sg.jump) else sg.line
+        else:
+            rate = rates.get(si)
+            if rate is None:
+                rate = rates[si] = ur + sg.slope
+            t_hit = _aadd(t, _adiv(_asub(x, p), rate)) if rate > 0 else None
+            if t_hit is None or not sign(_asub(t_hit, te)) < 0:
+                x = _asub(x, _ascale(_asub(te, t), ur))
+                t, si, at_start = te, si + 1, True
+                continue
+            x = _asub(x, _ascale(_asub(t_hit, t), ur))
+            t = t_hit
+            p = _aadd(p0, _ascale(_asubs(t, sg.ts), sg.slope))
+            label = sg.line
+        events += 1
+        chat = sign(_asub(top, p)) < 0
+        onsets.append(Onset(t, label, chat))
+        labels.append(label)
+        prot, at_start = True, False
+        if chat:
+            x, prot, t, si, at_start = top, False, te, si + 1, True
     path.append((t, x))
     return CycleOut(x, prot, tuple(onsets), tuple(labels), tuple(path))

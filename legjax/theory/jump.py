@@ -42,50 +42,29 @@ where iterating ran out of budget and fell back to the plain float walk (docs/ch
 
 from __future__ import annotations
 
-from fractions import Fraction
-
 import numpy as np
 
-from legjax.theory.cycle import Aff, Fl, Undecided, _fl, fmax, fmin, one_cycle
+from legjax.theory.cycle import Fl, Undecided, _fl, fmax, fmin
 
 RUN = 1  # cycles on one path before a skip is tried (the look-back is checked directly)
 PERIODS = range(2, 9)  # the periods the probe tests (returnmap._probe)
 COARSE = 1e-6  # the probe tests periods only while its delta exceeds this
 
 
-class _Record:
-    """An oracle that returns recorded signs in order and keeps the form (f - g, affine in
-    the cycle's start state) of every comparison."""
-
-    def __init__(self, signs):
-        self.signs, self.forms = tuple(signs), []
-
-    def _next(self, f, g) -> int:
-        sg = self.signs[len(self.forms)]
-        self.forms.append(f - g)
-        return sg
-
-    def lt(self, f, g) -> bool:
-        return self._next(f, g) < 0
-
-    def le(self, f, g) -> bool:
-        return self._next(f, g) <= 0
-
-
 def path_forms(shadow, key) -> tuple:
     """((c, d, sign) as guarded floats, (c, d, sign) float arrays) of every comparison of the
     cycle on decision path ``key`` = (colour, signs); the state y at the cycle start takes
     the path iff sign * (c + d y) > 0 for all of them (sufficient; ties need the slope)."""
-    cache = shadow.__dict__.setdefault("path_forms", {})
+    cache = shadow.path_forms
     if key not in cache:
         prot, signs = key
-        rec = _Record(signs)
-        one_cycle(shadow.g, shadow.segs, Aff(Fraction(0), Fraction(1)), prot, rec,
-                  shadow.max_events)  # fmt: skip
-        if len(rec.forms) != len(signs):
-            raise AssertionError("the replayed cycle made fewer comparisons than recorded")
-        guarded = tuple((_fl(h.a), _fl(h.b), sg) for h, sg in zip(rec.forms, signs, strict=True))
-        arr = np.array([[float(h.a), float(h.b), sg] for h, sg in zip(rec.forms, signs,
+        try:
+            forms = shadow.cycle_forms(prot, signs)  # the sides its replay recorded
+        except KeyError:
+            msg = "the replayed cycle made fewer comparisons than recorded"
+            raise AssertionError(msg) from None
+        guarded = tuple((_fl(h.a), _fl(h.b), sg) for h, sg in zip(forms, signs, strict=True))
+        arr = np.array([[float(h.a), float(h.b), sg] for h, sg in zip(forms, signs,
                                                                        strict=True)])  # fmt: skip
         cache[key] = (guarded, arr.reshape(-1, 3))
     return cache[key]

@@ -177,16 +177,38 @@ class _Shadow:
             a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
         self.segs, self.max_events, self.maps, self.forms = self.g.segments(), max_events, {}, {}
         self.rounded: dict = {}  # the maps' coefficients as guarded floats
+        # (colour, prefix) -> the two sides (f, g) of the comparison after the prefix, kept
+        # by the full replays of ``cycle``: ``form`` subtracts them when asked (most forms
+        # asked for are those of a cycle already replayed), instead of a replay of its own
+        self.sides: dict = {}
+        self.path_forms: dict = {}  # theory.jump.path_forms's cache
 
     def cycle(self, prot: bool, signs: tuple[int, ...]):
         """(state map, color, onset-time map or None) of one cycle, affine in the start y."""
         key = (prot, signs)
         if key not in self.maps:
             y = Aff(Fraction(0), Fraction(1))
-            out = one_cycle(self.g, self.segs, y, prot, _Replay(signs), self.max_events)
+            orc = _Replay(signs, sides=[])
+            out = one_cycle(self.g, self.segs, y, prot, orc, self.max_events)
             t = out.onsets[0].t if out.onsets else None  # the first onset's time
             self.maps[key] = (out.x, out.prot, t)
+            for i, fg in enumerate(orc.sides):  # a form depends on its prefix alone
+                self.sides.setdefault((prot, signs[:i]), fg)
         return self.maps[key]
+
+    def cycle_forms(self, prot: bool, signs: tuple[int, ...]) -> list[Aff]:
+        """The forms (f - g, affine in the start y) of every comparison of the cycle on the
+        decision path (prot, signs), in order."""
+        self.cycle(prot, signs)
+        return [self._form((prot, signs[:i])) for i in range(len(signs))]
+
+    def _form(self, key) -> Aff:
+        """The form cached for key = (colour, prefix), from a replay's sides; KeyError if no
+        replay has met it."""
+        if key not in self.forms:
+            f, g = self.sides[key]
+            self.forms[key] = f - g
+        return self.forms[key]
 
     def form(self, state: Aff, prot: bool, prefix: tuple[int, ...], x=None) -> Aff:
         """The exact form (affine in x0) of the comparison that follows the decisions
@@ -200,6 +222,8 @@ class _Shadow:
         depends on its prefix alone, so a continuation that decides otherwise than the
         guarded cycle later does only caches forms nobody asks for."""
         key = (prot, prefix)
+        if key not in self.forms and key in self.sides:
+            self._form(key)
         if key not in self.forms:
             y = Aff(Fraction(0), Fraction(1))
             go_on = (state, x) if x is not None and len(prefix) >= _CONTINUE else None
@@ -236,12 +260,15 @@ class _Replay:
     point) the comparisons past the signs are decided exactly there (as ``Oracle`` decides
     them exactly: the sign at x, ties by the slope) and their forms cached by prefix."""
 
-    def __init__(self, signs, stop: bool = False, forms=None):
+    def __init__(self, signs, stop: bool = False, forms=None, sides=None):
         self.signs, self.stop, self.forms = tuple(signs), stop, forms
         self.done: list[int] = []
+        self.sides = sides  # a list: every comparison's (f, g) is appended to it
 
     def _next(self, f, g) -> int:
         i = len(self.done)
+        if self.sides is not None:
+            self.sides.append((f, g))
         if i < len(self.signs):
             sg = self.signs[i]
         elif self.forms is not None and self.forms[2] is not None:

@@ -321,6 +321,41 @@ def _ascale(f: Aff, k: Fl) -> Aff:
     return _tnew(Aff, (a, Fl(z, abs(yv) * ke + abs(kv) * ye + ye * ke + _U * abs(z))))
 
 
+def _at(f: Aff, x: Fl) -> Fl:
+    """f.at(x) = f.a + f.b * x of guarded floats (``Fl.__mul__``, then ``Fl.__add__``)."""
+    a, b = f
+    bv, be, xv, xe = b.v, b.e, x.v, x.e
+    z = bv * xv
+    me = abs(bv) * xe + abs(xv) * be + be * xe + _U * abs(z)
+    av, ae = a.v, a.e
+    if ae == 0.0 and me == 0.0:
+        w = av + z
+        bb = w - av
+        return Fl(w, abs((av - (w - bb)) + (z - bb)))
+    w = av + z
+    return Fl(w, ae + me + _U * abs(w))
+
+
+def _amap(t: Fl, s: Fl, x: Aff) -> Aff:
+    """Aff(t + s * x.a, s * x.b): the affine map y -> t + s y applied to a form, in guarded
+    floats (``Fl.__mul__``, then ``Fl.__add__``)."""
+    a, b = x
+    sv, se, av, ae = s.v, s.e, a.v, a.e
+    z = sv * av
+    me = abs(sv) * ae + abs(av) * se + se * ae + _U * abs(z)
+    tv, te = t.v, t.e
+    if te == 0.0 and me == 0.0:
+        w = tv + z
+        bb = w - tv
+        first = Fl(w, abs((tv - (w - bb)) + (z - bb)))
+    else:
+        w = tv + z
+        first = Fl(w, te + me + _U * abs(w))
+    bv, be = b.v, b.e
+    z = sv * bv
+    return _tnew(Aff, (first, Fl(z, abs(sv) * be + abs(bv) * se + se * be + _U * abs(z))))
+
+
 def _adiv(f: Aff, k: Fl) -> Aff:
     """f / k, k a guarded float (``Fl.__truediv__`` per component, Undecided as it is)."""
     kv, ke = k.v, k.e

@@ -22,6 +22,7 @@ Public API (names promised in the issues)::
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import functools
 import math
@@ -42,6 +43,9 @@ from legjax.theory.cycle import (
     Oracle,
     TooCostly,
     Undecided,
+    _amap,
+    _asub,
+    _at,
     _fl,
     _root,
     fmax,
@@ -148,7 +152,18 @@ def _delta(s1, s0, lo, hi) -> float | Fl:
     floats: an enclosure of it (``fmax`` decides nothing)."""
     if s1[1] != s0[1]:
         return math.inf
-    d = s1[0] - s0[0]
+    f, g = s1[0], s0[0]
+    if type(lo) is Fl and type(f[0]) is Fl and type(g[0]) is Fl:
+        # fmax(abs(d.at(lo)), abs(d.at(hi))) on the fused kernels (the same operations)
+        d = _asub(f, g)
+        u, w = _at(d, lo), _at(d, hi)
+        uv, ue, wv, we = abs(u.v), u.e, abs(w.v), w.e
+        if uv - ue >= wv + we:
+            return Fl(uv, ue)
+        if wv - we >= uv + ue:
+            return Fl(wv, we)
+        return Fl(max(uv, wv), max(ue, we))
+    d = f - g
     if type(lo) is Fl:
         return fmax(abs(d.at(lo)), abs(d.at(hi)))
     return float(max(abs(d.at(lo)), abs(d.at(hi))))
@@ -297,19 +312,43 @@ def _compose(m: Aff, s: Aff) -> Aff:
     return Aff(m.a + m.b * s.a, m.b * s.b)
 
 
+_POWER_RUN = 4  # _Chain.state: runs of this many cycles on one path are one power
+
+
 class _Chain:
     """The exact states of one guarded probe, affine in x0, composed on demand from the
     exact one-cycle maps (``_Shadow``) of the decision paths its cycles took."""
 
     def __init__(self, shadow: _Shadow):
-        self.shadow, self.keys, self.ex = shadow, [], [Aff(Fraction(0), Fraction(1))]
+        self.shadow, self.keys = shadow, []
+        self.ex = {0: Aff(Fraction(0), Fraction(1))}  # k -> exact state, where computed
+        self.known = [0]  # the k of ``ex``, sorted
 
     def state(self, k: int) -> Aff:
-        """The exact state after k cycles."""
-        while len(self.ex) <= k:
-            m = self.shadow.cycle(*self.keys[len(self.ex) - 1])[0]
-            self.ex.append(_compose(m, self.ex[-1]))
-        return self.ex[k]
+        """The exact state after k cycles, from the nearest one computed before it: a run
+        of L >= ``_POWER_RUN`` cycles on one path (skipped cycles, a slow drift) as the
+        L-th power of its map in one step (rationals: the same value as L compositions, at
+        the cost of one, where the compositions' denominators grow with every cycle)."""
+        if k in self.ex:
+            return self.ex[k]
+        j = self.known[bisect.bisect_right(self.known, k) - 1]
+        st, keys = self.ex[j], self.keys
+        while j < k:
+            key, n = keys[j], 1
+            while j + n < k and keys[j + n] == key:
+                n += 1
+            m = self.shadow.cycle(*key)[0]
+            if n < _POWER_RUN:
+                n = 1
+            elif m.b == 1:
+                m = Aff(m.a * n, m.b)
+            else:
+                sn = m.b**n
+                m = Aff(m.a * (sn - 1) / (m.b - 1), sn)
+            st, j = _compose(m, st), j + n
+            self.ex[j] = st
+            bisect.insort(self.known, j)
+        return st
 
     def step(self, k: int, x: Aff) -> Aff:
         """Cycle k applied to the guarded state x as one affine map y -> t + s y, its
@@ -319,6 +358,8 @@ class _Chain:
             m = self.shadow.cycle(*key)[0]
             self.shadow.rounded[key] = (_fl(m.a), _fl(m.b))
         t, s = self.shadow.rounded[key]
+        if type(x[0]) is Fl and type(x[1]) is Fl:
+            return _amap(t, s, x)
         return Aff(t + s * x.a, s * x.b)
 
     def time(self, k: int) -> Aff:
@@ -484,8 +525,8 @@ def _skip(
     key = chain.keys[-1]
     if states[-1][1] != key[0]:
         return 0  # the cycle changed colour: the next one is on another path
-    past = tuple(st.at(orc.x) for st, _ in states[-2:-9:-1])  # 1..7 cycles back
-    m = jump.skippable(chain.shadow, key, states[-1][0].at(orc.x), past, run, m_max, TOL)
+    past = tuple(_at(st, orc.x) for st, _ in states[-2:-9:-1])  # 1..7 cycles back
+    m = jump.skippable(chain.shadow, key, _at(states[-1][0], orc.x), past, run, m_max, TOL)
     if not m:
         return 0
     k0 = len(chain.keys)
@@ -493,7 +534,7 @@ def _skip(
     t, s = chain.shadow.rounded[key]  # as _Chain.step: y -> t + s y, the same roundings
     x, prot = states[-1]
     for _ in range(m):
-        x = Aff(t + s * x.a, s * x.b)
+        x = _amap(t, s, x)
         states.append((x, prot))
     _skipped_roots(chain, orc, states, key, k0, m)
     seqs.extend([out.labels] * m)
@@ -528,7 +569,7 @@ def _skipped_roots(chain: _Chain, orc: Oracle, states, key, k0: int, m: int) -> 
                 orc.trace.append(sg)
                 continue
             orc.n = len(orc.trace)
-            if orc.sign(Aff(c + d * y.a, d * y.b)) != sg:
+            if orc.sign(_amap(c, d, y)) != sg:
                 raise AssertionError("a skipped cycle left the path it was proved to keep")
     orc.n = len(orc.trace)
 

@@ -251,27 +251,6 @@ def const(v: Num) -> Aff:
 # same float operations, in the same order, on the two components at once: every value and
 # every bound comes out bit for bit as ``Fl``'s operators give it (tests/theory/
 # test_chart_cost.py checks them against the operators on values chosen to hit each case).
-def _aadd(f: Aff, g: Aff) -> Aff:
-    """f + g of two forms of guarded floats (``Fl.__add__`` per component)."""
-    x, y = f
-    u, w = g
-    xv, xe, uv, ue = x.v, x.e, u.v, u.e
-    if xe == 0.0 and ue == 0.0:
-        z = xv + uv
-        bb = z - xv
-        a = Fl(z, abs((xv - (z - bb)) + (uv - bb)))
-    else:
-        z = xv + uv
-        a = Fl(z, xe + ue + _U * abs(z))
-    yv, ye, wv, we = y.v, y.e, w.v, w.e
-    if ye == 0.0 and we == 0.0:
-        z = yv + wv
-        bb = z - yv
-        return _tnew(Aff, (a, Fl(z, abs((yv - (z - bb)) + (wv - bb)))))
-    z = yv + wv
-    return _tnew(Aff, (a, Fl(z, ye + we + _U * abs(z))))
-
-
 def _asub(f: Aff, g: Aff) -> Aff:
     """f - g of two forms of guarded floats (``Fl.__sub__`` per component: ``_two_sum`` of
     the negated second operand when both bounds are 0)."""
@@ -294,31 +273,6 @@ def _asub(f: Aff, g: Aff) -> Aff:
         return _tnew(Aff, (a, Fl(z, abs((yv - (z - bb)) + (nv - bb)))))
     z = yv - wv
     return _tnew(Aff, (a, Fl(z, ye + we + _U * abs(z))))
-
-
-def _asubs(f: Aff, c: Fl) -> Aff:
-    """f - c, c a guarded float (``Aff.__sub__`` of a scalar: the constant term only)."""
-    x = f[0]
-    xv, xe, cv, ce = x.v, x.e, c.v, c.e
-    if xe == 0.0 and ce == 0.0:
-        nv = -cv
-        z = xv + nv
-        bb = z - xv
-        return _tnew(Aff, (Fl(z, abs((xv - (z - bb)) + (nv - bb))), f[1]))
-    z = xv - cv
-    return _tnew(Aff, (Fl(z, xe + ce + _U * abs(z)), f[1]))
-
-
-def _ascale(f: Aff, k: Fl) -> Aff:
-    """f * k, k a guarded float (``Fl.__mul__`` per component)."""
-    x, y = f
-    kv, ke = k.v, k.e
-    xv, xe = x.v, x.e
-    z = xv * kv
-    a = Fl(z, abs(xv) * ke + abs(kv) * xe + xe * ke + _U * abs(z))
-    yv, ye = y.v, y.e
-    z = yv * kv
-    return _tnew(Aff, (a, Fl(z, abs(yv) * ke + abs(kv) * ye + ye * ke + _U * abs(z))))
 
 
 def _at(f: Aff, x: Fl) -> Fl:
@@ -354,21 +308,6 @@ def _amap(t: Fl, s: Fl, x: Aff) -> Aff:
     bv, be = b.v, b.e
     z = sv * bv
     return _tnew(Aff, (first, Fl(z, abs(sv) * be + abs(bv) * se + se * be + _U * abs(z))))
-
-
-def _adiv(f: Aff, k: Fl) -> Aff:
-    """f / k, k a guarded float (``Fl.__truediv__`` per component, Undecided as it is)."""
-    kv, ke = k.v, k.e
-    if not abs(kv) > _SAFETY * ke:
-        raise Undecided("division by a value within its error bound of 0")
-    x, y = f
-    den = abs(kv) - ke
-    xe = x.e
-    z = x.v / kv
-    a = Fl(z, (xe + abs(z) * ke) / den + _U * abs(z))
-    ye = y.e
-    z = y.v / kv
-    return _tnew(Aff, (a, Fl(z, (ye + abs(z) * ke) / den + _U * abs(z))))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -514,7 +453,8 @@ class Oracle:
 
     def sign(self, h: Aff) -> int:
         if self.guarded:
-            sg = self._decide(h)
+            a, b = h
+            sg = self._decide(a.v, a.e, b.v, b.e)
             self.trace.append(sg)
             return sg
         v = h.a + h.b * self.x
@@ -529,29 +469,36 @@ class Oracle:
             return 1 if v > 0 else -1
         return (h.b > 0) - (h.b < 0)
 
-    # ---- guarded floats ----------------------------------------------------------------
+    def sign4(self, av: float, ae: float, bv: float, be: float) -> int:
+        """``sign`` of the guarded form (av +- ae) + (bv +- be) x0, given as its floats
+        (``_one_cycle_fl`` builds no ``Aff`` for the forms it only compares)."""
+        sg = self._decide(av, ae, bv, be)
+        self.trace.append(sg)
+        return sg
 
-    def _decide(self, h: Aff) -> int:
+    # ---- guarded floats ----------------------------------------------------------------
+    # a form h is passed as the floats of h.a and h.b (value, bound): av, ae, bv, be
+
+    def _decide(self, av: float, ae: float, bv: float, be: float) -> int:
         self.n += 1
         if self.tie is not None and self.tie[0] == self.n and self.tie[4] == tuple(self.trace):
             self._raise_lo(self.x, self.x_exact)  # its root is x* itself
-            return 1 if h.b > 0 else -1
+            return 1 if Fl(bv, be) > 0 else -1
         try:
-            return self._float_decide(h)
+            return self._float_decide(av, ae, bv, be)
         except Undecided:
             # too close to call: the same comparison, its chain redone in rationals
             he = self.exact_form(tuple(self.trace[self.n0 :]), self.x_exact())
-            return self._exact_decide(h, he)
+            return self._exact_decide(av, bv, he)
 
-    def _float_decide(self, h: Aff) -> int:
+    def _float_decide(self, av: float, ae: float, bv: float, be: float) -> int:
         # r = -h.a / h.b if h.b != 0 else None; below = r <= x; v = h.a + h.b * x; and
         # sg = (1 if v > 0 else -1) if v != 0 else sign(h.b): ``Fl``'s operators inlined
         # (the same float operations in the same order, Undecided where they raise it)
-        a, b = h
         x = self.x
-        av, ae, bv, be, xv, xe = a.v, a.e, b.v, b.e, x.v, x.e
+        xv, xe = x.v, x.e
         if not (be == 0.0 or abs(bv) > _SAFETY * be):
-            raise Undecided(h)  # h.b != 0 too close to call
+            raise Undecided(bv, be)  # h.b != 0 too close to call
         r = None
         below = False
         if bv > 0.0 or bv < 0.0:  # (not ``!= 0``: a NaN compares as Fl's sign does)
@@ -573,7 +520,7 @@ class Oracle:
             vv = av + z
             ve = ae + me + _U * abs(vv)
         if not (ve == 0.0 or abs(vv) > _SAFETY * ve):
-            raise Undecided(h)  # v != 0 too close to call
+            raise Undecided(vv, ve)  # v != 0 too close to call
         if vv > 0.0 or vv < 0.0:
             sg = 1 if vv > 0 else -1
         else:
@@ -584,19 +531,19 @@ class Oracle:
         elif r is not None:
             gap, slack = r.v - self.hi.v, _SAFETY * (r.e + self.hi.e)
             if gap < -slack:  # clearly the nearest root so far
-                self.hi, self.hi_form = r, self._form(h, self._lazy())
+                self.hi, self.hi_form = r, self._form(av, bv, self._lazy())
                 self.contest = [self.hi_form]
             elif gap <= slack:
                 # as near as the nearest within the bounds (often the same breakpoint met
                 # again): which one ends the piece is settled exactly, once, by ``settle``
                 self.hi = fmin(self.hi, r)
-                self.contest.append(self._form(h, self._lazy()))
+                self.contest.append(self._form(av, bv, self._lazy()))
         return sg
 
-    def _form(self, h: Aff, exact: Callable[[], Aff]) -> tuple:
+    def _form(self, av: float, bv: float, exact: Callable[[], Aff]) -> tuple:
         """A recorded form: (ordinal, a, b, thunk of its exact form in x0, the signs before
         it). The same signs before it mean the same computation, so the same form."""
-        return (self.n, h.a.v, h.b.v, exact, tuple(self.trace))
+        return (self.n, av, bv, exact, tuple(self.trace))
 
     def _lazy(self):
         prefix, f, cache = tuple(self.trace[self.n0 :]), self.exact_form, []
@@ -615,10 +562,10 @@ class Oracle:
             best = min(self.contest, key=_root)
             self.hi, self.hi_form, self.contest = _fl(_root(best)), best, [best]
 
-    def _exact_decide(self, h: Aff, he: Aff) -> int:
+    def _exact_decide(self, av: float, bv: float, he: Aff) -> int:
         self.spent[0] += max(_bits(he.a), _bits(he.b))
         if self.spent[0] > EXACT_BUDGET:
-            raise TooCostly(h)
+            raise TooCostly(av, bv)
         x = self.x_exact()
         if he.b != 0:
             r = -he.a / he.b
@@ -627,7 +574,7 @@ class Oracle:
             else:
                 self.settle()
                 if r < _root(self.contest[0]):
-                    self.hi, self.hi_form = _fl(r), self._form(h, lambda: he)
+                    self.hi, self.hi_form = _fl(r), self._form(av, bv, lambda: he)
                     self.contest = [self.hi_form]
         v = he.a + he.b * x
         return (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
@@ -746,61 +693,399 @@ def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: in
 
 
 def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int):
-    """``one_cycle`` of a guarded probe: the same steps, branches and float operations, on
-    the fused kernels (``_aadd`` ...) and the oracle's ``sign`` (what ``Oracle.lt`` / ``le``
-    call), so every value, bound and decision is the one ``one_cycle`` gives."""
+    """``one_cycle`` of a guarded probe: the same steps, branches and float operations, with
+    ``Fl``'s and ``Aff``'s operators written out on the floats (value, bound) of each form
+    (``xa, xae, xb, xbe`` is x = (xa +- xae) + (xb +- xbe) x0) and the oracle asked on those
+    floats (``Oracle.sign4``, what ``Oracle.lt`` / ``le`` reach); ``Fl`` objects are built
+    only for what the cycle returns. So every value, bound, branch and decision is the one
+    ``one_cycle`` gives (tests/theory/test_chart_cost.py)."""
     iaep, vp, ur = g.iaep, g.vp, g.ur
-    sign = orc.sign
-    top = _tnew(Aff, (iaep, _FL0))  # const(iaep): immutable, so one object serves
+    iv, ie, vpv, vpe, urv, ure = iaep.v, iaep.e, vp.v, vp.e, ur.v, ur.e
+    sign = orc.sign4
     onsets: list[Onset] = []
     labels: list[str] = []
-    t = _tnew(Aff, (segs[0].ts, _FL0))
+    ts0 = segs[0].ts
+    ta, tae, tb, tbe = ts0.v, ts0.e, 0.0, 0.0
+    xa, xae, xb, xbe = x[0].v, x[0].e, x[1].v, x[1].e
     events = 0
     si, at_start, nseg = 0, True, len(segs)
-    path = [(t, x)]
+    path = [(ta, tae, tb, tbe, xa, xae, xb, xbe)]
+    moved = False  # t changed since the last corner of the path
     rates: dict[int, Fl] = {}
     while si < nseg:
-        if path[-1][0] is not t:
-            path.append((t, x))
+        if moved:
+            path.append((ta, tae, tb, tbe, xa, xae, xb, xbe))
+            moved = False
         sg = segs[si]
-        te = _tnew(Aff, (sg.te, _FL0))
+        tev, tee = sg.te.v, sg.te.e
         if events >= max_events:
             labels.append("chatter")
-            x, prot, t, si, at_start = top, False, te, si + 1, True
+            xa, xae, xb, xbe, prot = iv, ie, 0.0, 0.0, False
+            ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
             continue
         if prot:
-            t_hit = _aadd(t, _adiv(_asub(top, x), vp))
-            if sign(_asub(t_hit, te)) < 0:
-                t, x, prot, at_start = t_hit, top, False, False
+            # u = const(iaep) - x
+            if ie == 0.0 and xae == 0.0:
+                nv = -xa
+                ua = iv + nv
+                bb = ua - iv
+                uae = abs((iv - (ua - bb)) + (nv - bb))
+            else:
+                ua = iv - xa
+                uae = ie + xae + _U * abs(ua)
+            if xbe == 0.0:
+                nv = -xb
+                ub = 0.0 + nv
+                bb = ub - 0.0
+                ube = abs((0.0 - (ub - bb)) + (nv - bb))
+            else:
+                ub = 0.0 - xb
+                ube = 0.0 + xbe + _U * abs(ub)
+            # w = u.div(vp)
+            if not abs(vpv) > _SAFETY * vpe:
+                raise Undecided("division by a value within its error bound of 0")
+            den = abs(vpv) - vpe
+            wa = ua / vpv
+            wae = (uae + abs(wa) * vpe) / den + _U * abs(wa)
+            wb = ub / vpv
+            wbe = (ube + abs(wb) * vpe) / den + _U * abs(wb)
+            # h = t + w: t_hit
+            if tae == 0.0 and wae == 0.0:
+                ha = ta + wa
+                bb = ha - ta
+                hae = abs((ta - (ha - bb)) + (wa - bb))
+            else:
+                ha = ta + wa
+                hae = tae + wae + _U * abs(ha)
+            if tbe == 0.0 and wbe == 0.0:
+                hb = tb + wb
+                bb = hb - tb
+                hbe = abs((tb - (hb - bb)) + (wb - bb))
+            else:
+                hb = tb + wb
+                hbe = tbe + wbe + _U * abs(hb)
+            # d = t_hit - te: sign(d) < 0 is orc.lt(t_hit, te)
+            if hae == 0.0 and tee == 0.0:
+                nv = -tev
+                da = ha + nv
+                bb = da - ha
+                dae = abs((ha - (da - bb)) + (nv - bb))
+            else:
+                da = ha - tev
+                dae = hae + tee + _U * abs(da)
+            if hbe == 0.0:
+                nv = -0.0
+                db = hb + nv
+                bb = db - hb
+                dbe = abs((hb - (db - bb)) + (nv - bb))
+            else:
+                db = hb - 0.0
+                dbe = hbe + 0.0 + _U * abs(db)
+            if sign(da, dae, db, dbe) < 0:
+                ta, tae, tb, tbe, moved = ha, hae, hb, hbe, True
+                xa, xae, xb, xbe, prot, at_start = iv, ie, 0.0, 0.0, False, False
                 labels.append("s0")
                 events += 1
                 continue
-            x = _aadd(x, _ascale(_asub(te, t), vp))
-            t, si, at_start = te, si + 1, True
+            # u = te - t
+            if tee == 0.0 and tae == 0.0:
+                nv = -ta
+                ua = tev + nv
+                bb = ua - tev
+                uae = abs((tev - (ua - bb)) + (nv - bb))
+            else:
+                ua = tev - ta
+                uae = tee + tae + _U * abs(ua)
+            if tbe == 0.0:
+                nv = -tb
+                ub = 0.0 + nv
+                bb = ub - 0.0
+                ube = abs((0.0 - (ub - bb)) + (nv - bb))
+            else:
+                ub = 0.0 - tb
+                ube = 0.0 + tbe + _U * abs(ub)
+            # w = u.scale(vp)
+            wa = ua * vpv
+            wae = abs(ua) * vpe + abs(vpv) * uae + uae * vpe + _U * abs(wa)
+            wb = ub * vpv
+            wbe = abs(ub) * vpe + abs(vpv) * ube + ube * vpe + _U * abs(wb)
+            # y = x + w
+            if xae == 0.0 and wae == 0.0:
+                ya = xa + wa
+                bb = ya - xa
+                yae = abs((xa - (ya - bb)) + (wa - bb))
+            else:
+                ya = xa + wa
+                yae = xae + wae + _U * abs(ya)
+            if xbe == 0.0 and wbe == 0.0:
+                yb = xb + wb
+                bb = yb - xb
+                ybe = abs((xb - (yb - bb)) + (wb - bb))
+            else:
+                yb = xb + wb
+                ybe = xbe + wbe + _U * abs(yb)
+            xa, xae, xb, xbe = ya, yae, yb, ybe
+            ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
             continue
-        p0 = _tnew(Aff, (sg.p0, _FL0))
-        p = _aadd(p0, _ascale(_asubs(t, sg.ts), sg.slope))
-        if sign(_asub(x, p)) <= 0:
+        tsv, tse, slv, sle, p0v, p0e = sg.ts.v, sg.ts.e, sg.slope.v, sg.slope.e, sg.p0.v, sg.p0.e
+        # u = t - sg.ts
+        if tae == 0.0 and tse == 0.0:
+            nv = -tsv
+            ua = ta + nv
+            bb = ua - ta
+            uae = abs((ta - (ua - bb)) + (nv - bb))
+        else:
+            ua = ta - tsv
+            uae = tae + tse + _U * abs(ua)
+        ub, ube = tb, tbe
+        # w = u.scale(sg.slope)
+        wa = ua * slv
+        wae = abs(ua) * sle + abs(slv) * uae + uae * sle + _U * abs(wa)
+        wb = ub * slv
+        wbe = abs(ub) * sle + abs(slv) * ube + ube * sle + _U * abs(wb)
+        # p = const(sg.p0) + w
+        if p0e == 0.0 and wae == 0.0:
+            pa = p0v + wa
+            bb = pa - p0v
+            pae = abs((p0v - (pa - bb)) + (wa - bb))
+        else:
+            pa = p0v + wa
+            pae = p0e + wae + _U * abs(pa)
+        if wbe == 0.0:
+            pb = 0.0 + wb
+            bb = pb - 0.0
+            pbe = abs((0.0 - (pb - bb)) + (wb - bb))
+        else:
+            pb = 0.0 + wb
+            pbe = 0.0 + wbe + _U * abs(pb)
+        # d = x - p: sign(d) <= 0 is orc.le(x, p)
+        if xae == 0.0 and pae == 0.0:
+            nv = -pa
+            da = xa + nv
+            bb = da - xa
+            dae = abs((xa - (da - bb)) + (nv - bb))
+        else:
+            da = xa - pa
+            dae = xae + pae + _U * abs(da)
+        if xbe == 0.0 and pbe == 0.0:
+            nv = -pb
+            db = xb + nv
+            bb = db - xb
+            dbe = abs((xb - (db - bb)) + (nv - bb))
+        else:
+            db = xb - pb
+            dbe = xbe + pbe + _U * abs(db)
+        if sign(da, dae, db, dbe) <= 0:
             label = sg.jump if (at_start and sg.jump) else sg.line
         else:
             rate = rates.get(si)
             if rate is None:
                 rate = rates[si] = ur + sg.slope
-            t_hit = _aadd(t, _adiv(_asub(x, p), rate)) if rate > 0 else None
-            if t_hit is None or not sign(_asub(t_hit, te)) < 0:
-                x = _asub(x, _ascale(_asub(te, t), ur))
-                t, si, at_start = te, si + 1, True
+            hit = rate > 0
+            if hit:
+                rv, re = rate.v, rate.e
+                # u = x - p
+                if xae == 0.0 and pae == 0.0:
+                    nv = -pa
+                    ua = xa + nv
+                    bb = ua - xa
+                    uae = abs((xa - (ua - bb)) + (nv - bb))
+                else:
+                    ua = xa - pa
+                    uae = xae + pae + _U * abs(ua)
+                if xbe == 0.0 and pbe == 0.0:
+                    nv = -pb
+                    ub = xb + nv
+                    bb = ub - xb
+                    ube = abs((xb - (ub - bb)) + (nv - bb))
+                else:
+                    ub = xb - pb
+                    ube = xbe + pbe + _U * abs(ub)
+                # w = u.div(rate)
+                if not abs(rv) > _SAFETY * re:
+                    raise Undecided("division by a value within its error bound of 0")
+                den = abs(rv) - re
+                wa = ua / rv
+                wae = (uae + abs(wa) * re) / den + _U * abs(wa)
+                wb = ub / rv
+                wbe = (ube + abs(wb) * re) / den + _U * abs(wb)
+                # h = t + w: t_hit
+                if tae == 0.0 and wae == 0.0:
+                    ha = ta + wa
+                    bb = ha - ta
+                    hae = abs((ta - (ha - bb)) + (wa - bb))
+                else:
+                    ha = ta + wa
+                    hae = tae + wae + _U * abs(ha)
+                if tbe == 0.0 and wbe == 0.0:
+                    hb = tb + wb
+                    bb = hb - tb
+                    hbe = abs((tb - (hb - bb)) + (wb - bb))
+                else:
+                    hb = tb + wb
+                    hbe = tbe + wbe + _U * abs(hb)
+                # d = t_hit - te
+                if hae == 0.0 and tee == 0.0:
+                    nv = -tev
+                    da = ha + nv
+                    bb = da - ha
+                    dae = abs((ha - (da - bb)) + (nv - bb))
+                else:
+                    da = ha - tev
+                    dae = hae + tee + _U * abs(da)
+                if hbe == 0.0:
+                    nv = -0.0
+                    db = hb + nv
+                    bb = db - hb
+                    dbe = abs((hb - (db - bb)) + (nv - bb))
+                else:
+                    db = hb - 0.0
+                    dbe = hbe + 0.0 + _U * abs(db)
+                hit = sign(da, dae, db, dbe) < 0
+            if not hit:
+                # u = te - t
+                if tee == 0.0 and tae == 0.0:
+                    nv = -ta
+                    ua = tev + nv
+                    bb = ua - tev
+                    uae = abs((tev - (ua - bb)) + (nv - bb))
+                else:
+                    ua = tev - ta
+                    uae = tee + tae + _U * abs(ua)
+                if tbe == 0.0:
+                    nv = -tb
+                    ub = 0.0 + nv
+                    bb = ub - 0.0
+                    ube = abs((0.0 - (ub - bb)) + (nv - bb))
+                else:
+                    ub = 0.0 - tb
+                    ube = 0.0 + tbe + _U * abs(ub)
+                # w = u.scale(ur)
+                wa = ua * urv
+                wae = abs(ua) * ure + abs(urv) * uae + uae * ure + _U * abs(wa)
+                wb = ub * urv
+                wbe = abs(ub) * ure + abs(urv) * ube + ube * ure + _U * abs(wb)
+                # y = x - w
+                if xae == 0.0 and wae == 0.0:
+                    nv = -wa
+                    ya = xa + nv
+                    bb = ya - xa
+                    yae = abs((xa - (ya - bb)) + (nv - bb))
+                else:
+                    ya = xa - wa
+                    yae = xae + wae + _U * abs(ya)
+                if xbe == 0.0 and wbe == 0.0:
+                    nv = -wb
+                    yb = xb + nv
+                    bb = yb - xb
+                    ybe = abs((xb - (yb - bb)) + (nv - bb))
+                else:
+                    yb = xb - wb
+                    ybe = xbe + wbe + _U * abs(yb)
+                xa, xae, xb, xbe = ya, yae, yb, ybe
+                ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
                 continue
-            x = _asub(x, _ascale(_asub(t_hit, t), ur))
-            t = t_hit
-            p = _aadd(p0, _ascale(_asubs(t, sg.ts), sg.slope))
+            # u = t_hit - t
+            if hae == 0.0 and tae == 0.0:
+                nv = -ta
+                ua = ha + nv
+                bb = ua - ha
+                uae = abs((ha - (ua - bb)) + (nv - bb))
+            else:
+                ua = ha - ta
+                uae = hae + tae + _U * abs(ua)
+            if hbe == 0.0 and tbe == 0.0:
+                nv = -tb
+                ub = hb + nv
+                bb = ub - hb
+                ube = abs((hb - (ub - bb)) + (nv - bb))
+            else:
+                ub = hb - tb
+                ube = hbe + tbe + _U * abs(ub)
+            # w = u.scale(ur)
+            wa = ua * urv
+            wae = abs(ua) * ure + abs(urv) * uae + uae * ure + _U * abs(wa)
+            wb = ub * urv
+            wbe = abs(ub) * ure + abs(urv) * ube + ube * ure + _U * abs(wb)
+            # y = x - w
+            if xae == 0.0 and wae == 0.0:
+                nv = -wa
+                ya = xa + nv
+                bb = ya - xa
+                yae = abs((xa - (ya - bb)) + (nv - bb))
+            else:
+                ya = xa - wa
+                yae = xae + wae + _U * abs(ya)
+            if xbe == 0.0 and wbe == 0.0:
+                nv = -wb
+                yb = xb + nv
+                bb = yb - xb
+                ybe = abs((xb - (yb - bb)) + (nv - bb))
+            else:
+                yb = xb - wb
+                ybe = xbe + wbe + _U * abs(yb)
+            xa, xae, xb, xbe = ya, yae, yb, ybe
+            ta, tae, tb, tbe, moved = ha, hae, hb, hbe, True
+            # u = t - sg.ts
+            if tae == 0.0 and tse == 0.0:
+                nv = -tsv
+                ua = ta + nv
+                bb = ua - ta
+                uae = abs((ta - (ua - bb)) + (nv - bb))
+            else:
+                ua = ta - tsv
+                uae = tae + tse + _U * abs(ua)
+            ub, ube = tb, tbe
+            # w = u.scale(sg.slope)
+            wa = ua * slv
+            wae = abs(ua) * sle + abs(slv) * uae + uae * sle + _U * abs(wa)
+            wb = ub * slv
+            wbe = abs(ub) * sle + abs(slv) * ube + ube * sle + _U * abs(wb)
+            # p = const(sg.p0) + w
+            if p0e == 0.0 and wae == 0.0:
+                pa = p0v + wa
+                bb = pa - p0v
+                pae = abs((p0v - (pa - bb)) + (wa - bb))
+            else:
+                pa = p0v + wa
+                pae = p0e + wae + _U * abs(pa)
+            if wbe == 0.0:
+                pb = 0.0 + wb
+                bb = pb - 0.0
+                pbe = abs((0.0 - (pb - bb)) + (wb - bb))
+            else:
+                pb = 0.0 + wb
+                pbe = 0.0 + wbe + _U * abs(pb)
             label = sg.line
         events += 1
-        chat = sign(_asub(top, p)) < 0
-        onsets.append(Onset(t, label, chat))
+        # d = const(iaep) - p: sign(d) < 0 is orc.lt(const(iaep), p)
+        if ie == 0.0 and pae == 0.0:
+            nv = -pa
+            da = iv + nv
+            bb = da - iv
+            dae = abs((iv - (da - bb)) + (nv - bb))
+        else:
+            da = iv - pa
+            dae = ie + pae + _U * abs(da)
+        if pbe == 0.0:
+            nv = -pb
+            db = 0.0 + nv
+            bb = db - 0.0
+            dbe = abs((0.0 - (db - bb)) + (nv - bb))
+        else:
+            db = 0.0 - pb
+            dbe = 0.0 + pbe + _U * abs(db)
+        chat = sign(da, dae, db, dbe) < 0
+        onsets.append(Onset(_aff4(ta, tae, tb, tbe), label, chat))
         labels.append(label)
         prot, at_start = True, False
         if chat:
-            x, prot, t, si, at_start = top, False, te, si + 1, True
-    path.append((t, x))
-    return CycleOut(x, prot, tuple(onsets), tuple(labels), tuple(path))
+            xa, xae, xb, xbe, prot = iv, ie, 0.0, 0.0, False
+            ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
+    path.append((ta, tae, tb, tbe, xa, xae, xb, xbe))
+    corners = tuple((_aff4(*c[:4]), _aff4(*c[4:])) for c in path)
+    return CycleOut(corners[-1][1], prot, tuple(onsets), tuple(labels), corners)
+
+
+def _aff4(av: float, ae: float, bv: float, be: float) -> Aff:
+    return _tnew(Aff, (Fl(av, ae), Fl(bv, be)))

@@ -19,6 +19,7 @@ JAX engine (``legjax.engine.exact``), which implements the same spec without sha
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from fractions import Fraction
 from typing import NamedTuple
@@ -627,15 +628,25 @@ class CycleOut(NamedTuple):
     path: tuple[tuple[Aff, Aff], ...]
 
 
-def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int) -> CycleOut:
+def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int, *,
+              corners: bool = True) -> CycleOut:  # fmt: skip
     """Propagate L2 from local time 0 to T1 of one sender cycle (``docs/exact-spec.md``).
 
     x: L2's position at the sender's onset, affine in x0; prot: its color (True = v_p).
     Returns the state at T1, the onsets and the sequence of pieces hit ("s0" is the IAEP).
+    corners: False leaves ``CycleOut.path`` empty where the cycle is replayed in rationals
+    for a replaying oracle of a short cycle (``orc.short``: ``_one_cycle_q``; its callers
+    read no path).
+
+    Two fast paths compute the same thing: a guarded probe (``_one_cycle_fl``) and a
+    rational replay (``_one_cycle_q``); the generic loop below is the reference both copy.
     """
-    if (type(orc) is Oracle and orc.guarded and type(g.iaep) is Fl and type(x[0]) is Fl
-            and type(x[1]) is Fl):  # fmt: skip
-        return _one_cycle_fl(g, segs, x, prot, orc, max_events)
+    if type(g.iaep) is Fl:
+        if type(orc) is Oracle and orc.guarded and type(x[0]) is Fl and type(x[1]) is Fl:
+            return _one_cycle_fl(g, segs, x, prot, orc, max_events)
+    elif (type(g.iaep) is Fraction and getattr(orc, "short", False) and type(x[0]) is Fraction
+          and type(x[1]) is Fraction):  # fmt: skip
+        return _one_cycle_q(g, segs, x, prot, orc, max_events, corners)
     iaep, vp, ur = g.iaep, g.vp, g.ur
     onsets: list[Onset] = []
     labels: list[str] = []
@@ -1089,3 +1100,238 @@ def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events
 
 def _aff4(av: float, ae: float, bv: float, be: float) -> Aff:
     return _tnew(Aff, (Fl(av, ae), Fl(bv, be)))
+
+
+def _one_cycle_q(g: Geometry, segs, x: Aff, prot: bool, orc, max_events: int, corners: bool):
+    """``one_cycle`` in rationals, for a replaying oracle (``orc.next4``: the comparisons of
+    forms given as integers): each form is kept as the numerators and denominators of its
+    two coefficients (``xan / xad + xbn / xbd * y``), not reduced, so no ``Fraction`` (a gcd
+    and several Python calls per operation) is built between the cycle's start and its
+    outputs. Exact arithmetic: every output equals the ``Fraction`` one (values, not
+    roundings), and the oracle sees the same comparisons in the same order."""
+    iaep, vp, ur = g.iaep, g.vp, g.ur
+    in_, id_ = iaep.numerator, iaep.denominator
+    vpn_, vpd_ = vp.numerator, vp.denominator
+    vpn, vpd = (vpn_, vpd_) if vpn_ > 0 else (-vpn_, -vpd_)  # f / vp = f * (vpd / vpn)
+    urn, urd = ur.numerator, ur.denominator
+    nx = orc.next4
+    onsets: list[Onset] = []
+    labels: list[str] = []
+    ts0 = segs[0].ts
+    tan, tad, tbn, tbd = ts0.numerator, ts0.denominator, 0, 1
+    xan, xad, xbn, xbd = x[0].numerator, x[0].denominator, x[1].numerator, x[1].denominator
+    events = 0
+    si, at_start, nseg = 0, True, len(segs)
+    path = [(tan, tad, tbn, tbd, xan, xad, xbn, xbd)]
+    moved = False  # t changed since the last corner of the path
+    while si < nseg:
+        if moved:
+            if corners:
+                path.append((tan, tad, tbn, tbd, xan, xad, xbn, xbd))
+            moved = False
+            if max(tad, tbd, xad, xbd).bit_length() > _QBITS:
+                tan, tad, tbn, tbd = _qreduce(tan, tad, tbn, tbd)
+                xan, xad, xbn, xbd = _qreduce(xan, xad, xbn, xbd)
+        sg = segs[si]
+        ten, ted = sg.te.numerator, sg.te.denominator
+        if events >= max_events:
+            labels.append("chatter")
+            xan, xad, xbn, xbd, prot = in_, id_, 0, 1, False
+            tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+            continue
+        if prot:
+            if vpn == 0:
+                raise ZeroDivisionError("Fraction division by zero (vp)")
+            # u = const(iaep) - x
+            if id_ == xad:
+                uan, uad = in_ - xan, id_
+            else:
+                uan, uad = in_ * xad - xan * id_, id_ * xad
+            if 1 == xbd:
+                ubn, ubd = 0 - xbn, 1
+            else:
+                ubn, ubd = 0 * xbd - xbn * 1, 1 * xbd
+            # w = u.div(vp)
+            wan, wad = uan * vpd, uad * vpn
+            wbn, wbd = ubn * vpd, ubd * vpn
+            # h = t + w: t_hit
+            if tad == wad:
+                han, had = tan + wan, tad
+            else:
+                han, had = tan * wad + wan * tad, tad * wad
+            if tbd == wbd:
+                hbn, hbd = tbn + wbn, tbd
+            else:
+                hbn, hbd = tbn * wbd + wbn * tbd, tbd * wbd
+            if nx((han, had, hbn, hbd), (ten, ted, 0, 1)) < 0:
+                tan, tad, tbn, tbd, moved = han, had, hbn, hbd, True
+                xan, xad, xbn, xbd, prot, at_start = in_, id_, 0, 1, False, False
+                labels.append("s0")
+                events += 1
+                continue
+            # u = te - t
+            if ted == tad:
+                uan, uad = ten - tan, ted
+            else:
+                uan, uad = ten * tad - tan * ted, ted * tad
+            if 1 == tbd:
+                ubn, ubd = 0 - tbn, 1
+            else:
+                ubn, ubd = 0 * tbd - tbn * 1, 1 * tbd
+            # w = u.scale(vp)
+            wan, wad = uan * vpn_, uad * vpd_
+            wbn, wbd = ubn * vpn_, ubd * vpd_
+            # y = x + w
+            if xad == wad:
+                yan, yad = xan + wan, xad
+            else:
+                yan, yad = xan * wad + wan * xad, xad * wad
+            if xbd == wbd:
+                ybn, ybd = xbn + wbn, xbd
+            else:
+                ybn, ybd = xbn * wbd + wbn * xbd, xbd * wbd
+            xan, xad, xbn, xbd = yan, yad, ybn, ybd
+            tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+            continue
+        ts, sl, p0 = sg.ts, sg.slope, sg.p0
+        tsn, tsd, sln, sld = ts.numerator, ts.denominator, sl.numerator, sl.denominator
+        p0n, p0d = p0.numerator, p0.denominator
+        # u = t - sg.ts
+        if tad == tsd:
+            uan, uad = tan - tsn, tad
+        else:
+            uan, uad = tan * tsd - tsn * tad, tad * tsd
+        ubn, ubd = tbn, tbd
+        # w = u.scale(sg.slope)
+        wan, wad = uan * sln, uad * sld
+        wbn, wbd = ubn * sln, ubd * sld
+        # p = const(sg.p0) + w
+        if p0d == wad:
+            pan, pad = p0n + wan, p0d
+        else:
+            pan, pad = p0n * wad + wan * p0d, p0d * wad
+        if 1 == wbd:
+            pbn, pbd = 0 + wbn, 1
+        else:
+            pbn, pbd = 0 * wbd + wbn * 1, 1 * wbd
+        if nx((xan, xad, xbn, xbd), (pan, pad, pbn, pbd)) <= 0:
+            label = sg.jump if (at_start and sg.jump) else sg.line
+        else:
+            rate = ur + sl
+            hit = rate > 0
+            if hit:
+                rn, rd = rate.numerator, rate.denominator
+                # u = x - p
+                if xad == pad:
+                    uan, uad = xan - pan, xad
+                else:
+                    uan, uad = xan * pad - pan * xad, xad * pad
+                if xbd == pbd:
+                    ubn, ubd = xbn - pbn, xbd
+                else:
+                    ubn, ubd = xbn * pbd - pbn * xbd, xbd * pbd
+                # w = u.div(rate)
+                wan, wad = uan * rd, uad * rn
+                wbn, wbd = ubn * rd, ubd * rn
+                # h = t + w: t_hit
+                if tad == wad:
+                    han, had = tan + wan, tad
+                else:
+                    han, had = tan * wad + wan * tad, tad * wad
+                if tbd == wbd:
+                    hbn, hbd = tbn + wbn, tbd
+                else:
+                    hbn, hbd = tbn * wbd + wbn * tbd, tbd * wbd
+                hit = nx((han, had, hbn, hbd), (ten, ted, 0, 1)) < 0
+            if not hit:
+                # u = te - t
+                if ted == tad:
+                    uan, uad = ten - tan, ted
+                else:
+                    uan, uad = ten * tad - tan * ted, ted * tad
+                if 1 == tbd:
+                    ubn, ubd = 0 - tbn, 1
+                else:
+                    ubn, ubd = 0 * tbd - tbn * 1, 1 * tbd
+                # w = u.scale(ur)
+                wan, wad = uan * urn, uad * urd
+                wbn, wbd = ubn * urn, ubd * urd
+                # y = x - w
+                if xad == wad:
+                    yan, yad = xan - wan, xad
+                else:
+                    yan, yad = xan * wad - wan * xad, xad * wad
+                if xbd == wbd:
+                    ybn, ybd = xbn - wbn, xbd
+                else:
+                    ybn, ybd = xbn * wbd - wbn * xbd, xbd * wbd
+                xan, xad, xbn, xbd = yan, yad, ybn, ybd
+                tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+                continue
+            # u = t_hit - t
+            if had == tad:
+                uan, uad = han - tan, had
+            else:
+                uan, uad = han * tad - tan * had, had * tad
+            if hbd == tbd:
+                ubn, ubd = hbn - tbn, hbd
+            else:
+                ubn, ubd = hbn * tbd - tbn * hbd, hbd * tbd
+            # w = u.scale(ur)
+            wan, wad = uan * urn, uad * urd
+            wbn, wbd = ubn * urn, ubd * urd
+            # y = x - w
+            if xad == wad:
+                yan, yad = xan - wan, xad
+            else:
+                yan, yad = xan * wad - wan * xad, xad * wad
+            if xbd == wbd:
+                ybn, ybd = xbn - wbn, xbd
+            else:
+                ybn, ybd = xbn * wbd - wbn * xbd, xbd * wbd
+            xan, xad, xbn, xbd = yan, yad, ybn, ybd
+            tan, tad, tbn, tbd, moved = han, had, hbn, hbd, True
+            # u = t - sg.ts
+            if tad == tsd:
+                uan, uad = tan - tsn, tad
+            else:
+                uan, uad = tan * tsd - tsn * tad, tad * tsd
+            ubn, ubd = tbn, tbd
+            # w = u.scale(sg.slope)
+            wan, wad = uan * sln, uad * sld
+            wbn, wbd = ubn * sln, ubd * sld
+            # p = const(sg.p0) + w
+            if p0d == wad:
+                pan, pad = p0n + wan, p0d
+            else:
+                pan, pad = p0n * wad + wan * p0d, p0d * wad
+            if 1 == wbd:
+                pbn, pbd = 0 + wbn, 1
+            else:
+                pbn, pbd = 0 * wbd + wbn * 1, 1 * wbd
+            label = sg.line
+        events += 1
+        chat = nx((in_, id_, 0, 1), (pan, pad, pbn, pbd)) < 0
+        onsets.append(Onset(_q4(tan, tad, tbn, tbd), label, chat))
+        labels.append(label)
+        prot, at_start = True, False
+        if chat:
+            xan, xad, xbn, xbd, prot = in_, id_, 0, 1, False
+            tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+    end = (tan, tad, tbn, tbd, xan, xad, xbn, xbd)
+    path = (*path, end) if corners else (end,)
+    out = tuple((_q4(*c[:4]), _q4(*c[4:])) for c in path)
+    return CycleOut(out[-1][1], prot, tuple(onsets), tuple(labels), out if corners else ())
+
+
+_QBITS = 2048  # _one_cycle_q reduces its state's fractions when a denominator grows past this
+
+
+def _qreduce(an: int, ad: int, bn: int, bd: int) -> tuple[int, int, int, int]:
+    ga, gb = math.gcd(an, ad), math.gcd(bn, bd)
+    return an // ga, ad // ga, bn // gb, bd // gb
+
+
+def _q4(an: int, ad: int, bn: int, bd: int) -> Aff:
+    """The form an / ad + (bn / bd) y in ``Fraction`` (reduced; denominators > 0)."""
+    return _tnew(Aff, (Fraction(an, ad), Fraction(bn, bd)))

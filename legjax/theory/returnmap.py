@@ -47,6 +47,7 @@ from legjax.theory.cycle import (
     _asub,
     _at,
     _fl,
+    _q4,
     _root,
     fmax,
     one_cycle,
@@ -204,7 +205,7 @@ class _Shadow:
         if key not in self.maps:
             y = Aff(Fraction(0), Fraction(1))
             orc = _Replay(signs, sides=[])
-            out = one_cycle(self.g, self.segs, y, prot, orc, self.max_events)
+            out = one_cycle(self.g, self.segs, y, prot, orc, self.max_events, corners=False)
             t = out.onsets[0].t if out.onsets else None  # the first onset's time
             self.maps[key] = (out.x, out.prot, t)
             for i, fg in enumerate(orc.sides):  # a form depends on its prefix alone
@@ -222,6 +223,8 @@ class _Shadow:
         replay has met it."""
         if key not in self.forms:
             f, g = self.sides[key]
+            if type(f) is not Aff:  # the integers of the rational cycle
+                f, g = _q4(*f), _q4(*g)
             self.forms[key] = f - g
         return self.forms[key]
 
@@ -244,7 +247,7 @@ class _Shadow:
             go_on = (state, x) if x is not None and len(prefix) >= _CONTINUE else None
             orc = _Replay(prefix, stop=True, forms=(self.forms, prot, go_on))
             try:
-                one_cycle(self.g, self.segs, y, prot, orc, self.max_events)
+                one_cycle(self.g, self.segs, y, prot, orc, self.max_events, corners=False)
             except _Found as f:
                 self.forms[key] = f.h
             if key not in self.forms:
@@ -265,6 +268,7 @@ class _Found(Exception):  # noqa: N818  (not an error: the form a replay stops a
 
 # a prefix at least this long (a chattering cycle) is replayed on to the cycle's end
 _CONTINUE = 8
+_SHORT = 24  # _Replay: replays of at most this many signs run on integers (cycle._one_cycle_q)
 
 
 class _Replay:
@@ -279,6 +283,23 @@ class _Replay:
         self.signs, self.stop, self.forms = tuple(signs), stop, forms
         self.done: list[int] = []
         self.sides = sides  # a list: every comparison's (f, g) is appended to it
+        # a short cycle is replayed on unreduced integers (``cycle._one_cycle_q``); a long
+        # one (chatter: ~130 comparisons, up to 64 events) grows them faster than reducing
+        # them pays back, so it stays in ``Fraction``
+        self.short = len(self.signs) <= _SHORT and not (forms and forms[2])
+
+    def next4(self, f: tuple, g: tuple) -> int:
+        """``_next`` of two forms given as integers (an, ad, bn, bd) = an / ad + bn / bd y,
+        by the rational cycle (``cycle._one_cycle_q``); ``Fraction`` forms are built only
+        past the recorded signs."""
+        i = len(self.done)
+        if self.sides is not None:
+            self.sides.append((f, g))
+        if i < len(self.signs):
+            sg = self.signs[i]
+            self.done.append(sg)
+            return sg
+        return self._past(_q4(*f), _q4(*g))
 
     def _next(self, f, g) -> int:
         i = len(self.done)
@@ -286,7 +307,13 @@ class _Replay:
             self.sides.append((f, g))
         if i < len(self.signs):
             sg = self.signs[i]
-        elif self.forms is not None and self.forms[2] is not None:
+            self.done.append(sg)
+            return sg
+        return self._past(f, g)
+
+    def _past(self, f: Aff, g: Aff) -> int:
+        """The comparison after the recorded signs (module docstring)."""
+        if self.forms is not None and self.forms[2] is not None:
             cache, prot, (state, x) = self.forms
             h = f - g
             cache.setdefault((prot, tuple(self.done)), h)

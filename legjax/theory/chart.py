@@ -17,9 +17,11 @@ sweep's ``[model]`` keys and ``[output] path`` (``docs/chart.md``).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import copy
 import dataclasses
 import datetime
+import gc
 import math
 import multiprocessing
 import os
@@ -149,6 +151,29 @@ def classify(mechanism, vbar, alpha, *, nx=2001, n_max=60, band=0.05, **geom) ->
     geometry keywords included, when any comparison is too close to call (``docs/chart.md``).
     ``Fraction`` inputs compute exactly (float geometry keywords then read as decimals).
     """
+    with _collector_paused():
+        return _classify_cell(mechanism, vbar, alpha, nx=nx, n_max=n_max, band=band, **geom)
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """Python's cyclic garbage collector paused for one cell, then restored as it was.
+
+    A cell allocates a few hundred thousand short-lived objects (guarded floats, forms,
+    rationals) and no long-lived ones, so the collector's generation-0 passes (and the
+    callback jax registers for each) were 8-15 % of a cell's time, for nothing: what a cell
+    leaves behind is collected when it ends. Results do not depend on it."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _classify_cell(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
+    """``classify`` (its docstring), with the collector as it is."""
     kw = dict(nx=nx, n_max=n_max, band=band)
     if isinstance(vbar, Fraction) or isinstance(alpha, Fraction):
         return {**_classify(mechanism, vbar, alpha, **kw, **geom), "exact_fallback": False}
@@ -171,9 +196,28 @@ def _exact_breakpoints(pm, x: np.ndarray):
         lo = p.lo
         if type(lo) is Fl and lo.e > 0:
             m = _SAFETY * lo.e + 2 * math.ulp(lo.v)
-            if np.any(np.abs(x - lo.v) <= m):
+            # fl(|x - lo|) is monotone in x on each side of lo, so (x increasing) only the
+            # two starts around lo can be within m: the test of all of them, on those two
+            j = int(np.searchsorted(x, lo.v))
+            near = x[max(j - 1, 0) : j + 1]
+            if np.any(np.abs(near - lo.v) <= m):
                 pieces[i] = dataclasses.replace(p, lo=Fl(float(_root(p.lo_form))))
     return type(pm)(tuple(pieces), pm.geometry, pm.start, pm.n)
+
+
+def _grid(a, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(``a.iterations(x)``, ``a.phi_star(x)``) with one piece lookup for both: per-piece
+    values gathered by piece index (the same float operations per start as
+    ``Asymptotic.phi_star``, which loops over the pieces; x must be increasing)."""
+    idx = a.index(x)  # -1 outside the domain: the fill, last in each table
+    T1 = float(a.geometry.T1)
+    ps = a.pieces
+    it = np.array([p.l if p.status == "finite" else -1 for p in ps] + [-1])
+    ok = np.array([p.phase_defined for p in ps] + [False])
+    ta = np.array([float(p.onset_time.a) if p.phase_defined else 0.0 for p in ps] + [0.0])
+    tb = np.array([float(p.onset_time.b) if p.phase_defined else 0.0 for p in ps] + [0.0])
+    phi = np.where(ok[idx], np.mod((ta[idx] + tb[idx] * x) / T1, 1.0), np.nan)
+    return it[idx], phi
 
 
 def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
@@ -192,14 +236,13 @@ def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, A
         a = theory.asymptotic(mechanism, vbar, alpha, start, n_max=n_max, **geom)
         asym_pieces.append(len(a.pieces))
         a = _exact_breakpoints(a, x)
-        it = a.iterations(x)
+        it, phi = _grid(a, x)
         iters.append(-1 if np.any(it < 0) else int(it.max()))
         for p in a.pieces:
             s = "chatter" if p.chatter else p.status
             status = max(status, STATUS.index(s))
             if p.status == "periodic":
                 period = max(period, int(p.l))
-        phi = a.phi_star(x)
         comp.append(np.abs(np.mod(phi - target + 0.5, 1.0) - 0.5) <= band)
     return {
         "signature": " || ".join(sig),

@@ -369,7 +369,18 @@ class Geometry:
         piece of its own, so M1 has s1 (IPEP + a1), s2 (its trailing edge), s3 (IPEP) as in
         sect. 3, and M2 has five pieces as in sect. 4. The drop at T1 back to the start value
         is not labelled (sect. 5 counts it as M3's third segment).
+
+        Computed once per geometry (every walk and replay of a cell asks for them) and kept
+        on the instance, outside its fields (so not in its equality, hash or ``replace``).
         """
+        cached = self.__dict__.get("_segments")
+        if cached is not None:
+            return cached
+        out = self._segments_of()
+        object.__setattr__(self, "_segments", out)
+        return out
+
+    def _segments_of(self) -> tuple[Segment, ...]:
         a1, a2, a3 = self.a
         k = a3 * self.ur / self.D
         tw = self.Tp + self.c * self.iaep / self.ur

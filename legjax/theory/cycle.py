@@ -183,6 +183,16 @@ def _fl(q: Fraction) -> Fl:
     return Fl(v, float(abs(Fraction(v) - q)) * (1 + 4 * _U))
 
 
+def _sign_at(h, x: Fraction) -> int:
+    """The sign of h.a + h.b * x for rationals (or ints), on integers: with h.a = p/q,
+    h.b = r/s and x = u/w (denominators > 0) it is the sign of p s w + r u q. The value
+    itself is never reduced (its gcds, on the large numbers of long chains, were most of an
+    exact decision's cost)."""
+    a, b = h
+    v = a.numerator * b.denominator * x.denominator + b.numerator * x.numerator * a.denominator
+    return (v > 0) - (v < 0)
+
+
 def fmax(x: Fl, y: Fl) -> Fl:
     """An enclosure of max(x, y) that decides nothing: the one that is the larger whatever
     the exact values (its interval lies above the other's), else the max of the values with
@@ -588,8 +598,8 @@ class Oracle:
                 if r < _root(self.contest[0]):
                     self.hi, self.hi_form = _fl(r), self._form(av, bv, lambda: he)
                     self.contest = [self.hi_form]
-        v = he.a + he.b * x
-        return (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+        sv = _sign_at(he, x)
+        return sv if sv else (he.b > 0) - (he.b < 0)
 
     def _raise_lo(self, r: Fl, exact: Callable[[], Fraction]) -> None:
         """lo = max(lo, r), keeping the candidates that may be the exact maximum (those

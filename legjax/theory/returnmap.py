@@ -49,6 +49,7 @@ from legjax.theory.cycle import (
     _fl,
     _q4,
     _root,
+    _sign_at,
     fmax,
     one_cycle,
 )
@@ -287,6 +288,7 @@ class _Replay:
         # one (chatter: ~130 comparisons, up to 64 events) grows them faster than reducing
         # them pays back, so it stays in ``Fraction``
         self.short = len(self.signs) <= _SHORT and not (forms and forms[2])
+        self._yx = None  # go_on: the exact state at the probe point
 
     def next4(self, f: tuple, g: tuple) -> int:
         """``_next`` of two forms given as integers (an, ad, bn, bd) = an / ad + bn / bd y,
@@ -317,9 +319,12 @@ class _Replay:
             cache, prot, (state, x) = self.forms
             h = f - g
             cache.setdefault((prot, tuple(self.done)), h)
-            he = _compose(h, state)
-            v = he.a + he.b * x
-            sg = (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+            # the sign of he = h(state) at x, he = _compose(h, state), as Oracle decides it;
+            # he.a + he.b x = h.a + h.b y(x), y(x) the state at x, computed once per replay
+            if self._yx is None:
+                self._yx = state.a + state.b * x
+            sv = _sign_at(h, self._yx)
+            sg = sv if sv else (h.b * state.b > 0) - (h.b * state.b < 0)
         elif self.stop:
             raise _Found(f - g)
         else:

@@ -17,11 +17,9 @@ sweep's ``[model]`` keys and ``[output] path`` (``docs/chart.md``).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
 import copy
 import dataclasses
 import datetime
-import gc
 import math
 import multiprocessing
 import os
@@ -151,29 +149,6 @@ def classify(mechanism, vbar, alpha, *, nx=2001, n_max=60, band=0.05, **geom) ->
     geometry keywords included, when any comparison is too close to call (``docs/chart.md``).
     ``Fraction`` inputs compute exactly (float geometry keywords then read as decimals).
     """
-    with _collector_paused():
-        return _classify_cell(mechanism, vbar, alpha, nx=nx, n_max=n_max, band=band, **geom)
-
-
-@contextlib.contextmanager
-def _collector_paused():
-    """Python's cyclic garbage collector paused for one cell, then restored as it was.
-
-    A cell allocates a few hundred thousand short-lived objects (guarded floats, forms,
-    rationals) and no long-lived ones, so the collector's generation-0 passes (and the
-    callback jax registers for each) were 8-15 % of a cell's time, for nothing: what a cell
-    leaves behind is collected when it ends. Results do not depend on it."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
-
-
-def _classify_cell(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
-    """``classify`` (its docstring), with the collector as it is."""
     kw = dict(nx=nx, n_max=n_max, band=band)
     if isinstance(vbar, Fraction) or isinstance(alpha, Fraction):
         return {**_classify(mechanism, vbar, alpha, **kw, **geom), "exact_fallback": False}

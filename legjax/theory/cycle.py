@@ -178,9 +178,15 @@ def _root(form) -> Fraction:
 
 
 def _fl(q: Fraction) -> Fl:
-    """An exact rational as a guarded float (bound: its rounding, 0 when it is a float)."""
-    v = float(q)
-    return Fl(v, float(abs(Fraction(v) - q)) * (1 + 4 * _U))
+    """An exact rational as a guarded float (bound: its rounding, 0 when it is a float).
+
+    On integers: float(q) and float(|Fraction(v) - q|) are the correctly rounded quotients
+    n / d and |a d - n b| / (b d) (v = a / b), which Python's int division gives as they
+    are, without the reductions of ``Fraction``'s arithmetic."""
+    n, d = q.numerator, q.denominator
+    v = n / d
+    a, b = v.as_integer_ratio()
+    return Fl(v, abs(a * d - n * b) / (b * d) * (1 + 4 * _U))
 
 
 def _sign_at(h, x: Fraction) -> int:

@@ -536,10 +536,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
     pc = Piece(
         orc.lo, orc.hi, xs.b, xs.a, prot_n, tuple(seqs),
         len(out.onsets) if out is not None else 0, first, chat, status, n_it, q, len(seqs),
-        phase_l,
+        phase_l, None, None if chain is None else chain.values(len(seqs), first is not None),
     )  # fmt: skip
-    if chain is not None:
-        pc = dataclasses.replace(pc, exact=chain.values(len(seqs), first is not None))
     return pc, orc.hi_form
 
 

@@ -12,7 +12,6 @@ fast paths' dispatch fail), composition cycle by cycle, fresh replays, and the p
 loops of ``Asymptotic``. Values *and* error bounds must be equal (a bound one ulp looser
 could move a decision to the exact fallback; a tighter one is a dropped term)."""
 
-import gc
 import math
 from fractions import Fraction as F
 
@@ -225,27 +224,6 @@ def test_grid_fields_equal_the_per_piece_loops(mech, v, a, n_max):
         near = bool(np.any(np.abs(x - lo.v) <= m))  # the test of all starts
         assert (new is not lo) == near
     assert [new is not lo for (lo, _), new in zip(cases, got, strict=True)] == [True, False, False]
-
-
-def test_classify_restores_the_collector_as_it_was():
-    """``classify`` pauses the garbage collector for a cell and leaves it as it found it,
-    enabled or disabled, also when the cell raises. Catches a cell that leaves collection
-    switched off for the rest of the process (or switches on one a caller had disabled)."""
-    kw = dict(nx=11, n_max=5, **GEOM)
-    was = gc.isenabled()
-    try:
-        gc.enable()
-        chart.classify(1, 0.5, -0.5, **kw)
-        assert gc.isenabled()
-        gc.disable()
-        chart.classify(1, 0.5, -0.5, **kw)
-        assert not gc.isenabled()
-        gc.enable()
-        with pytest.raises(ValueError):
-            chart.classify(4, 0.5, -0.5, **kw)
-        assert gc.isenabled()
-    finally:
-        (gc.enable if was else gc.disable)()
 
 
 def test_segments_are_kept_per_geometry_and_not_shared():

@@ -22,7 +22,8 @@ the same process by
 
 It prints cells per second and the speedup now / before (and now / exact) on the same
 cells, the cells that fell back to rationals, and the cells whose fields differ (must be 0;
-compared: iterations, pieces, signature, status, period, multiple stepping). The machine
+compared: iterations, pieces, signature, status, period, multiple stepping,
+compression; the fallbacks are counted apart). The machine
 may be shared: the speedups are ratios measured in one process, back to back; the absolute
 times are as noisy as the machine.
 
@@ -58,7 +59,7 @@ import numpy as np
 from legjax.theory import chart, cycle, returnmap
 
 FIELDS = ("iterations", "pieces_first", "pieces_asymptotic", "signature", "status", "period",
-          "multiple_stepping", "compression", "exact_fallback")  # fmt: skip
+          "multiple_stepping", "compression")  # fmt: skip
 RANGES = {1: (-2.0, -0.005, 60), 2: (0.005, 2.5, 60), 3: (0.005, 2.5, 120)}
 GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 

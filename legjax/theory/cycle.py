@@ -183,6 +183,8 @@ def _fl(q: Fraction) -> Fl:
     On integers: float(q) and float(|Fraction(v) - q|) are the correctly rounded quotients
     n / d and |a d - n b| / (b d) (v = a / b), which Python's int division gives as they
     are, without the reductions of ``Fraction``'s arithmetic."""
+    if type(q) is float:
+        return Fl(q, 0.0)
     n, d = q.numerator, q.denominator
     v = n / d
     a, b = v.as_integer_ratio()

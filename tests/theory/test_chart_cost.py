@@ -105,6 +105,20 @@ def test_fused_kernels_are_the_operators(f, g, x, s):
     assert _bits(rm._delta((f, True), (g, True), lo, hi)) == _bits(want)
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.fractions(), st.integers(0, 400))
+def test_rounding_a_rational_on_integers_is_the_fraction_formula(q, shift):
+    """``cycle._fl`` (a rational as a guarded float) computes float(q) and the bound
+    float(|Fraction(float(q)) - q|) (1 + 4u) on integers; both must be those of the
+    ``Fraction`` formula, also for huge and tiny rationals. Catches a bound computed in
+    floats (the cancellation a - q loses it) or a quotient rounded twice."""
+    q = q / 2**shift + F(1, 3**shift)
+    v = float(q)
+    want = (v, float(abs(F(v) - q)) * (1 + 4 * 2.0**-53))
+    got = cycle._fl(q)
+    assert (got.v, got.e) == want
+
+
 def _decide_with_operators(orc, h):
     """``Oracle._float_decide`` as it read before its operators were written out (the
     reference): the sign and the piece's ends moved, or Undecided."""

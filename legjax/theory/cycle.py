@@ -738,7 +738,9 @@ def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events
     (``xa, xae, xb, xbe`` is x = (xa +- xae) + (xb +- xbe) x0) and the oracle asked on those
     floats (``Oracle.sign4``, what ``Oracle.lt`` / ``le`` reach); ``Fl`` objects are built
     only for what the cycle returns. So every value, bound, branch and decision is the one
-    ``one_cycle`` gives (tests/theory/test_chart_cost.py)."""
+    ``one_cycle`` gives (tests/theory/test_chart_cost.py). Long on purpose: each ``# u = ...``
+    block is one ``Aff`` operation of ``one_cycle``'s loop, written out (a helper call per
+    operation was most of the cost it removes)."""
     iaep, vp, ur = g.iaep, g.vp, g.ur
     iv, ie, vpv, vpe, urv, ure = iaep.v, iaep.e, vp.v, vp.e, ur.v, ur.e
     sign = orc.sign4
@@ -1137,7 +1139,8 @@ def _one_cycle_q(g: Geometry, segs, x: Aff, prot: bool, orc, max_events: int, co
     two coefficients (``xan / xad + xbn / xbd * y``), not reduced, so no ``Fraction`` (a gcd
     and several Python calls per operation) is built between the cycle's start and its
     outputs. Exact arithmetic: every output equals the ``Fraction`` one (values, not
-    roundings), and the oracle sees the same comparisons in the same order."""
+    roundings), and the oracle sees the same comparisons in the same order. Written out as
+    ``_one_cycle_fl`` is (one ``# u = ...`` block per ``Aff`` operation of the loop)."""
     iaep, vp, ur = g.iaep, g.vp, g.ur
     in_, id_ = iaep.numerator, iaep.denominator
     vpn_, vpd_ = vp.numerator, vp.denominator

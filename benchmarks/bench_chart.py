@@ -12,12 +12,18 @@ the same process by
   enclosures of the release before the guarded-float fixes (``fmax``/``fmin`` taking the max
   of both bounds, re-anchoring above 2^-40, no jump), whose cells fall back to whole-cell
   rationals far more often;
+  or a git revision (``--against main``, ``--against HEAD~3``): the package as shipped
+  there (``git archive`` into a temporary directory, imported beside this one as
+  ``legjax_rev``, the two alternating cell by cell), whose every walk is also compared bit
+  for bit
+  (``digest``: every piece's float values *and* error bounds, both starts, Sigma and Sigma*);
 - ``exact`` (``--exact``): every cell in rationals (``Fraction(float)`` inputs), the
   reference both must equal; slow (seconds per M3 cell).
 
 It prints cells per second and the speedup now / before (and now / exact) on the same
 cells, the cells that fell back to rationals, and the cells whose fields differ (must be 0;
-compared: iterations, pieces, signature, status, period, multiple stepping). The machine
+compared: iterations, pieces, signature, status, period, multiple stepping,
+compression; the fallbacks are counted apart). The machine
 may be shared: the speedups are ratios measured in one process, back to back; the absolute
 times are as noisy as the machine.
 
@@ -33,12 +39,18 @@ Usage::
     python benchmarks/bench_chart.py --quick         # 8 cells per mechanism
     python benchmarks/bench_chart.py --cells 100 --mech 1 --exact
     python benchmarks/bench_chart.py --grid 10 --mech 3 --compare  # cost per alpha row
+    python benchmarks/bench_chart.py --cells 40 --against main      # against a git revision
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
+import re
+import subprocess
+import sys
+import tempfile
 import time
 from fractions import Fraction
 
@@ -47,7 +59,7 @@ import numpy as np
 from legjax.theory import chart, cycle, returnmap
 
 FIELDS = ("iterations", "pieces_first", "pieces_asymptotic", "signature", "status", "period",
-          "multiple_stepping")  # fmt: skip
+          "multiple_stepping", "compression")  # fmt: skip
 RANGES = {1: (-2.0, -0.005, 60), 2: (0.005, 2.5, 60), 3: (0.005, 2.5, 120)}
 GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 
@@ -88,45 +100,56 @@ def iterate():
 BEFORE = {"iterate": iterate, "enclosures": enclosures}
 
 
-def _clear():
+def _clear(rm=returnmap):
     """Walks and exact shadows are cached per geometry: each path starts cold."""
-    returnmap._walk_cached.cache_clear()
-    returnmap._shadow.cache_clear()
+    rm._walk_cached.cache_clear()
+    rm._shadow.cache_clear()
 
 
-def run(mech: int, cells, exact: bool = False) -> list[dict]:
+def run(mech: int, cells, exact: bool = False, mods=None) -> list[dict]:
+    """Classify ``cells``, each from cold caches; mods: (chart, returnmap) modules to use
+    (default: this tree's; ``--against REV``: the revision's)."""
+    ch, rm = mods or (chart, returnmap)
     lo, hi, n_max = RANGES[mech]
     kw = dict(nx=2001, n_max=n_max, band=0.05)
     out = []
     for v, a in cells:
-        _clear()
+        _clear(rm)
         t0 = time.perf_counter()
         if exact:
             g = {k: Fraction(x) for k, x in GEOM.items()}
-            r = chart.classify(mech, Fraction(v), Fraction(a), **kw, **g)
+            r = ch.classify(mech, Fraction(v), Fraction(a), **kw, **g)
         else:
-            r = chart.classify(mech, v, a, **kw, **GEOM)
+            r = ch.classify(mech, v, a, **kw, **GEOM)
         out.append({**r, "seconds": time.perf_counter() - t0})
     return out
 
 
 def _timed(mech: int, cells, before, repeat: int) -> tuple[list[dict], list[dict]]:
     """(now, before) results, each cell's time the least of ``repeat`` runs, the two paths
-    alternating (a loaded machine's drift hits both alike)."""
+    alternating (a loaded machine's drift hits both alike): cell by cell for a git
+    revision, run by run for the patched paths."""
     now = old = None
     for i in range(repeat):
         order = ("now", "before") if i % 2 == 0 else ("before", "now")
-        for which in order:
-            if which == "now":
-                got = run(mech, cells)
-            else:
-                with before():
-                    got = run(mech, cells)
-            prev = now if which == "now" else old
-            if prev is not None:
-                got = [{**g, "seconds": min(g["seconds"], p["seconds"])}
-                       for g, p in zip(got, prev, strict=True)]  # fmt: skip
-            now, old = (got, old) if which == "now" else (now, got)
+        if isinstance(before, _Rev):
+            pairs = [[None, None] for _ in cells]
+            for j, c in enumerate(cells):
+                for which in order if j % 2 == 0 else order[::-1]:
+                    k = which == "before"
+                    pairs[j][k] = run(mech, [c], mods=before.mods if k else None)[0]
+            got_now, got_old = [p[0] for p in pairs], [p[1] for p in pairs]
+        else:
+            got_now = run(mech, cells) if order[0] == "now" else None
+            with before():
+                got_old = run(mech, cells)
+            got_now = got_now or run(mech, cells)
+        if now is not None:
+            got_now = [{**g, "seconds": min(g["seconds"], p["seconds"])}
+                       for g, p in zip(got_now, now, strict=True)]  # fmt: skip
+            got_old = [{**g, "seconds": min(g["seconds"], p["seconds"])}
+                       for g, p in zip(got_old, old, strict=True)]  # fmt: skip
+        now, old = got_now, got_old
     return now, old
 
 
@@ -165,6 +188,70 @@ def grid(mech: int, n: int, compare: bool = False) -> None:
               f" cells differing {bad}")  # fmt: skip
 
 
+def digest(mech: int, cells, mods=None) -> list:
+    """Every piece of every guarded walk of each cell (first return and Sigma*, both starts),
+    its numbers as (value, bound) floats: equal digests are bit-identical walks."""
+    cy, rm = mods or (cycle, returnmap)
+    _, _, n_max = RANGES[mech]
+
+    def num(v):
+        if isinstance(v, cy.Fl):
+            return ("Fl", v.v, v.e)
+        return tuple(num(u) for u in v) if isinstance(v, tuple) else repr(v)
+
+    out = []
+    for v, a in cells:
+        _clear(rm)
+        g = rm.geometry(mech, cy.Fl(v), cy.Fl(a), **{k: cy.Fl(x) for k, x in GEOM.items()})
+        walks = []
+        for prot in (False, True):
+            for n, detect in ((1, False), (n_max, True)):
+                try:
+                    ps = rm._walk(g, prot, n, detect, 64, 4096)
+                except cy.Undecided as e:
+                    walks.append(("Undecided", type(e).__name__))
+                    continue
+                walks.append(tuple(
+                    (num(p.lo), num(p.hi), num(p.slope), num(p.intercept), p.protracting,
+                     p.sequence, p.onsets, num(tuple(p.onset_time) if p.onset_time else None),
+                     p.chatter, p.status, p.l, p.q, p.cycles, p.phase_l,
+                     None if p.lo_form is None else p.lo_form[:3] + p.lo_form[4:])
+                    for p in ps))  # fmt: skip
+        out.append(walks)
+    return out
+
+
+class _Rev:
+    """The legjax package of git revision ``rev`` (``--against``), imported beside this one
+    as ``legjax_rev`` (``git archive`` into a temporary directory, its imports renamed)."""
+
+    def __init__(self, rev: str):
+        import importlib
+
+        root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True,
+                              text=True, check=True).stdout.strip()  # fmt: skip
+        self.dir = tempfile.TemporaryDirectory(prefix="bench_chart_")
+        tar = subprocess.run(["git", "-C", root, "archive", rev, "legjax"],
+                             capture_output=True, check=True).stdout  # fmt: skip
+        subprocess.run(["tar", "-x", "-C", self.dir.name], input=tar, check=True)
+        pkg = os.path.join(self.dir.name, "legjax_rev")
+        os.rename(os.path.join(self.dir.name, "legjax"), pkg)
+        for base, _, files in os.walk(pkg):
+            for name in files:
+                if name.endswith(".py"):
+                    path = os.path.join(base, name)
+                    with open(path) as f:
+                        src = f.read()
+                    src = re.sub(r"\b(from|import) legjax\b", r"\1 legjax_rev", src)
+                    with open(path, "w") as f:
+                        f.write(src)
+        sys.path.insert(0, self.dir.name)
+        mod = {m: importlib.import_module(f"legjax_rev.theory.{m}")
+               for m in ("chart", "cycle", "returnmap")}  # fmt: skip
+        self.mods = (mod["chart"], mod["returnmap"])
+        self.digest_mods = (mod["cycle"], mod["returnmap"])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="8 cells per mechanism")
@@ -175,9 +262,10 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", type=int, default=0, metavar="N", help="time an N x N grid")
     ap.add_argument("--compare", action="store_true", help="--grid: also every cycle run")
     ap.add_argument("--repeat", type=int, default=2, help="runs per cell and path (least)")
-    ap.add_argument("--against", choices=sorted(BEFORE), default="iterate",
+    ap.add_argument("--against", default="iterate",
                     help="the 'before' path (iterate: every cycle run; enclosures: the "
-                    "loose enclosures of the release before)")  # fmt: skip
+                    "loose enclosures of the release before; else a git revision, imported "
+                    "beside this tree and compared bit for bit)")  # fmt: skip
     args = ap.parse_args(argv)
     if args.grid:
         for mech in args.mech:
@@ -186,6 +274,7 @@ def main(argv=None) -> int:
     n = 8 if args.quick else args.cells
     if n < 1:
         ap.error("--cells must be >= 1")
+    before = BEFORE[args.against] if args.against in BEFORE else _Rev(args.against)
     rows = []
     for mech in args.mech:
         lo, hi, _ = RANGES[mech]
@@ -193,7 +282,15 @@ def main(argv=None) -> int:
         cells = [(float(v), float(a)) for v, a in
                  zip(rng.uniform(0.0025, 1.0, n), rng.uniform(lo, hi, n), strict=True)]  # fmt: skip
         run(mech, cells[:1])  # warm-up (imports, first-call costs): not timed
-        now, old = _timed(mech, cells, BEFORE[args.against], args.repeat)
+        now, old = _timed(mech, cells, before, args.repeat)
+        if isinstance(before, _Rev):
+            theirs = digest(mech, cells, before.digest_mods)
+            walks = sum(x != y for x, y in zip(digest(mech, cells), theirs, strict=True))
+            print(
+                f"M{mech}: cells whose walks differ from {args.against} bit for bit "
+                f"(values or bounds): {walks}",
+                flush=True,
+            )
         ref = run(mech, cells, exact=True) if args.exact else old
         t_now, t_old = (sum(r["seconds"] for r in rs) for rs in (now, old))
         row = [f"M{mech}", str(n), f"{n / t_old:.1f}", f"{n / t_now:.1f}", f"{t_old / t_now:.1f}x",

@@ -19,6 +19,7 @@ JAX engine (``legjax.engine.exact``), which implements the same spec without sha
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from fractions import Fraction
 from typing import NamedTuple
@@ -177,9 +178,27 @@ def _root(form) -> Fraction:
 
 
 def _fl(q: Fraction) -> Fl:
-    """An exact rational as a guarded float (bound: its rounding, 0 when it is a float)."""
-    v = float(q)
-    return Fl(v, float(abs(Fraction(v) - q)) * (1 + 4 * _U))
+    """An exact rational as a guarded float (bound: its rounding, 0 when it is a float).
+
+    On integers: float(q) and float(|Fraction(v) - q|) are the correctly rounded quotients
+    n / d and |a d - n b| / (b d) (v = a / b), which Python's int division gives as they
+    are, without the reductions of ``Fraction``'s arithmetic."""
+    if type(q) is float:
+        return Fl(q, 0.0)
+    n, d = q.numerator, q.denominator
+    v = n / d
+    a, b = v.as_integer_ratio()
+    return Fl(v, abs(a * d - n * b) / (b * d) * (1 + 4 * _U))
+
+
+def _sign_at(h, x: Fraction) -> int:
+    """The sign of h.a + h.b * x for rationals (or ints), on integers: with h.a = p/q,
+    h.b = r/s and x = u/w (denominators > 0) it is the sign of p s w + r u q. The value
+    itself is never reduced (its gcds, on the large numbers of long chains, were most of an
+    exact decision's cost)."""
+    a, b = h
+    v = a.numerator * b.denominator * x.denominator + b.numerator * x.numerator * a.denominator
+    return (v > 0) - (v < 0)
 
 
 def fmax(x: Fl, y: Fl) -> Fl:
@@ -230,10 +249,84 @@ class Aff(NamedTuple):
 
 
 _FL0 = Fl(0.0)
+_tnew = tuple.__new__  # a NamedTuple built without its Python-level __new__
+
+
+_FR0 = Fraction(0)
 
 
 def const(v: Num) -> Aff:
-    return Aff(v, _FL0) if type(v) is Fl else Aff(v, v * 0)
+    # (Fraction: v * 0 is Fraction(0) whatever v, so the one zero serves; a float's sign of
+    # zero follows v's, so it is computed)
+    if type(v) is Fl:
+        return _tnew(Aff, (v, _FL0))
+    return _tnew(Aff, (v, _FR0)) if type(v) is Fraction else Aff(v, v * 0)
+
+
+# ---- fused guarded-float kernels -------------------------------------------------------
+# The guarded cycle (``_one_cycle_fl``) and oracle (``Oracle._float_decide``) spend most of
+# their time in Python calls, not arithmetic: an ``Aff`` subtraction was 6-8 calls (the
+# NamedTuple ``__new__``, two ``Fl.__sub__``, ``_two_sum``, ``Fl.__init__``). These do the
+# same float operations, in the same order, on the two components at once: every value and
+# every bound comes out bit for bit as ``Fl``'s operators give it (tests/theory/
+# test_chart_cost.py checks them against the operators on values chosen to hit each case).
+def _asub(f: Aff, g: Aff) -> Aff:
+    """f - g of two forms of guarded floats (``Fl.__sub__`` per component: ``_two_sum`` of
+    the negated second operand when both bounds are 0)."""
+    x, y = f
+    u, w = g
+    xv, xe, uv, ue = x.v, x.e, u.v, u.e
+    if xe == 0.0 and ue == 0.0:
+        nv = -uv
+        z = xv + nv
+        bb = z - xv
+        a = Fl(z, abs((xv - (z - bb)) + (nv - bb)))
+    else:
+        z = xv - uv
+        a = Fl(z, xe + ue + _U * abs(z))
+    yv, ye, wv, we = y.v, y.e, w.v, w.e
+    if ye == 0.0 and we == 0.0:
+        nv = -wv
+        z = yv + nv
+        bb = z - yv
+        return _tnew(Aff, (a, Fl(z, abs((yv - (z - bb)) + (nv - bb)))))
+    z = yv - wv
+    return _tnew(Aff, (a, Fl(z, ye + we + _U * abs(z))))
+
+
+def _at(f: Aff, x: Fl) -> Fl:
+    """f.at(x) = f.a + f.b * x of guarded floats (``Fl.__mul__``, then ``Fl.__add__``)."""
+    a, b = f
+    bv, be, xv, xe = b.v, b.e, x.v, x.e
+    z = bv * xv
+    me = abs(bv) * xe + abs(xv) * be + be * xe + _U * abs(z)
+    av, ae = a.v, a.e
+    if ae == 0.0 and me == 0.0:
+        w = av + z
+        bb = w - av
+        return Fl(w, abs((av - (w - bb)) + (z - bb)))
+    w = av + z
+    return Fl(w, ae + me + _U * abs(w))
+
+
+def _amap(t: Fl, s: Fl, x: Aff) -> Aff:
+    """Aff(t + s * x.a, s * x.b): the affine map y -> t + s y applied to a form, in guarded
+    floats (``Fl.__mul__``, then ``Fl.__add__``)."""
+    a, b = x
+    sv, se, av, ae = s.v, s.e, a.v, a.e
+    z = sv * av
+    me = abs(sv) * ae + abs(av) * se + se * ae + _U * abs(z)
+    tv, te = t.v, t.e
+    if te == 0.0 and me == 0.0:
+        w = tv + z
+        bb = w - tv
+        first = Fl(w, abs((tv - (w - bb)) + (z - bb)))
+    else:
+        w = tv + z
+        first = Fl(w, te + me + _U * abs(w))
+    bv, be = b.v, b.e
+    z = sv * bv
+    return _tnew(Aff, (first, Fl(z, abs(sv) * be + abs(bv) * se + se * be + _U * abs(z))))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,7 +387,18 @@ class Geometry:
         piece of its own, so M1 has s1 (IPEP + a1), s2 (its trailing edge), s3 (IPEP) as in
         sect. 3, and M2 has five pieces as in sect. 4. The drop at T1 back to the start value
         is not labelled (sect. 5 counts it as M3's third segment).
+
+        Computed once per geometry (every walk and replay of a cell asks for them) and kept
+        on the instance, outside its fields (so not in its equality, hash or ``replace``).
         """
+        cached = self.__dict__.get("_segments")
+        if cached is not None:
+            return cached
+        out = self._segments_of()
+        object.__setattr__(self, "_segments", out)
+        return out
+
+    def _segments_of(self) -> tuple[Segment, ...]:
         a1, a2, a3 = self.a
         k = a3 * self.ur / self.D
         tw = self.Tp + self.c * self.iaep / self.ur
@@ -379,7 +483,8 @@ class Oracle:
 
     def sign(self, h: Aff) -> int:
         if self.guarded:
-            sg = self._decide(h)
+            a, b = h
+            sg = self._decide(a.v, a.e, b.v, b.e)
             self.trace.append(sg)
             return sg
         v = h.a + h.b * self.x
@@ -394,44 +499,81 @@ class Oracle:
             return 1 if v > 0 else -1
         return (h.b > 0) - (h.b < 0)
 
-    # ---- guarded floats ----------------------------------------------------------------
+    def sign4(self, av: float, ae: float, bv: float, be: float) -> int:
+        """``sign`` of the guarded form (av +- ae) + (bv +- be) x0, given as its floats
+        (``_one_cycle_fl`` builds no ``Aff`` for the forms it only compares)."""
+        sg = self._decide(av, ae, bv, be)
+        self.trace.append(sg)
+        return sg
 
-    def _decide(self, h: Aff) -> int:
+    # ---- guarded floats ----------------------------------------------------------------
+    # a form h is passed as the floats of h.a and h.b (value, bound): av, ae, bv, be
+
+    def _decide(self, av: float, ae: float, bv: float, be: float) -> int:
         self.n += 1
         if self.tie is not None and self.tie[0] == self.n and self.tie[4] == tuple(self.trace):
             self._raise_lo(self.x, self.x_exact)  # its root is x* itself
-            return 1 if h.b > 0 else -1
+            return 1 if Fl(bv, be) > 0 else -1
         try:
-            return self._float_decide(h)
+            return self._float_decide(av, ae, bv, be)
         except Undecided:
             # too close to call: the same comparison, its chain redone in rationals
             he = self.exact_form(tuple(self.trace[self.n0 :]), self.x_exact())
-            return self._exact_decide(h, he)
+            return self._exact_decide(av, bv, he)
 
-    def _float_decide(self, h: Aff) -> int:
-        r = -h.a / h.b if h.b != 0 else None
-        below = r is not None and r <= self.x
-        v = h.a + h.b * self.x
-        sg = (1 if v > 0 else -1) if v != 0 else (h.b > 0) - (h.b < 0)
+    def _float_decide(self, av: float, ae: float, bv: float, be: float) -> int:
+        # r = -h.a / h.b if h.b != 0 else None; below = r <= x; v = h.a + h.b * x; and
+        # sg = (1 if v > 0 else -1) if v != 0 else sign(h.b): ``Fl``'s operators inlined
+        # (the same float operations in the same order, Undecided where they raise it)
+        x = self.x
+        xv, xe = x.v, x.e
+        if not (be == 0.0 or abs(bv) > _SAFETY * be):
+            raise Undecided(bv, be)  # h.b != 0 too close to call
+        r = None
+        below = False
+        if bv > 0.0 or bv < 0.0:  # (not ``!= 0``: a NaN compares as Fl's sign does)
+            if not abs(bv) > _SAFETY * be:
+                raise Undecided("division by a value within its error bound of 0")
+            rv = -av / bv
+            r = Fl(rv, (ae + abs(rv) * be) / (abs(bv) - be) + _U * abs(rv))
+            d, e = rv - xv, r.e + xe  # r <= x
+            if not (e == 0.0 or abs(d) > _SAFETY * e):
+                raise Undecided(r, x)
+            below = not d > 0
+        z = bv * xv
+        me = abs(bv) * xe + abs(xv) * be + be * xe + _U * abs(z)
+        if ae == 0.0 and me == 0.0:
+            vv = av + z
+            bb = vv - av
+            ve = abs((av - (vv - bb)) + (z - bb))
+        else:
+            vv = av + z
+            ve = ae + me + _U * abs(vv)
+        if not (ve == 0.0 or abs(vv) > _SAFETY * ve):
+            raise Undecided(vv, ve)  # v != 0 too close to call
+        if vv > 0.0 or vv < 0.0:
+            sg = 1 if vv > 0 else -1
+        else:
+            sg = (bv > 0) - (bv < 0)
         if below:
             lazy = self._lazy()
             self._raise_lo(r, lambda: -lazy().a / lazy().b)
         elif r is not None:
             gap, slack = r.v - self.hi.v, _SAFETY * (r.e + self.hi.e)
             if gap < -slack:  # clearly the nearest root so far
-                self.hi, self.hi_form = r, self._form(h, self._lazy())
+                self.hi, self.hi_form = r, self._form(av, bv, self._lazy())
                 self.contest = [self.hi_form]
             elif gap <= slack:
                 # as near as the nearest within the bounds (often the same breakpoint met
                 # again): which one ends the piece is settled exactly, once, by ``settle``
                 self.hi = fmin(self.hi, r)
-                self.contest.append(self._form(h, self._lazy()))
+                self.contest.append(self._form(av, bv, self._lazy()))
         return sg
 
-    def _form(self, h: Aff, exact: Callable[[], Aff]) -> tuple:
+    def _form(self, av: float, bv: float, exact: Callable[[], Aff]) -> tuple:
         """A recorded form: (ordinal, a, b, thunk of its exact form in x0, the signs before
         it). The same signs before it mean the same computation, so the same form."""
-        return (self.n, h.a.v, h.b.v, exact, tuple(self.trace))
+        return (self.n, av, bv, exact, tuple(self.trace))
 
     def _lazy(self):
         prefix, f, cache = tuple(self.trace[self.n0 :]), self.exact_form, []
@@ -450,10 +592,10 @@ class Oracle:
             best = min(self.contest, key=_root)
             self.hi, self.hi_form, self.contest = _fl(_root(best)), best, [best]
 
-    def _exact_decide(self, h: Aff, he: Aff) -> int:
+    def _exact_decide(self, av: float, bv: float, he: Aff) -> int:
         self.spent[0] += max(_bits(he.a), _bits(he.b))
         if self.spent[0] > EXACT_BUDGET:
-            raise TooCostly(h)
+            raise TooCostly(av, bv)
         x = self.x_exact()
         if he.b != 0:
             r = -he.a / he.b
@@ -462,10 +604,10 @@ class Oracle:
             else:
                 self.settle()
                 if r < _root(self.contest[0]):
-                    self.hi, self.hi_form = _fl(r), self._form(h, lambda: he)
+                    self.hi, self.hi_form = _fl(r), self._form(av, bv, lambda: he)
                     self.contest = [self.hi_form]
-        v = he.a + he.b * x
-        return (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+        sv = _sign_at(he, x)
+        return sv if sv else (he.b > 0) - (he.b < 0)
 
     def _raise_lo(self, r: Fl, exact: Callable[[], Fraction]) -> None:
         """lo = max(lo, r), keeping the candidates that may be the exact maximum (those
@@ -515,12 +657,25 @@ class CycleOut(NamedTuple):
     path: tuple[tuple[Aff, Aff], ...]
 
 
-def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int) -> CycleOut:
+def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int, *,
+              corners: bool = True) -> CycleOut:  # fmt: skip
     """Propagate L2 from local time 0 to T1 of one sender cycle (``docs/exact-spec.md``).
 
     x: L2's position at the sender's onset, affine in x0; prot: its color (True = v_p).
     Returns the state at T1, the onsets and the sequence of pieces hit ("s0" is the IAEP).
+    corners: False leaves ``CycleOut.path`` empty where the cycle is replayed in rationals
+    for a replaying oracle of a short cycle (``orc.short``: ``_one_cycle_q``; its callers
+    read no path).
+
+    Two fast paths compute the same thing: a guarded probe (``_one_cycle_fl``) and a
+    rational replay (``_one_cycle_q``); the generic loop below is the reference both copy.
     """
+    if type(g.iaep) is Fl:
+        if type(orc) is Oracle and orc.guarded and type(x[0]) is Fl and type(x[1]) is Fl:
+            return _one_cycle_fl(g, segs, x, prot, orc, max_events)
+    elif (type(g.iaep) is Fraction and getattr(orc, "short", False) and type(x[0]) is Fraction
+          and type(x[1]) is Fraction):  # fmt: skip
+        return _one_cycle_q(g, segs, x, prot, orc, max_events, corners)
     iaep, vp, ur = g.iaep, g.vp, g.ur
     onsets: list[Onset] = []
     labels: list[str] = []
@@ -575,3 +730,640 @@ def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: in
             pin()
     path.append((t, x))
     return CycleOut(x, prot, tuple(onsets), tuple(labels), tuple(path))
+
+
+def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int):
+    """``one_cycle`` of a guarded probe: the same steps, branches and float operations, with
+    ``Fl``'s and ``Aff``'s operators written out on the floats (value, bound) of each form
+    (``xa, xae, xb, xbe`` is x = (xa +- xae) + (xb +- xbe) x0) and the oracle asked on those
+    floats (``Oracle.sign4``, what ``Oracle.lt`` / ``le`` reach); ``Fl`` objects are built
+    only for what the cycle returns. So every value, bound, branch and decision is the one
+    ``one_cycle`` gives (tests/theory/test_chart_cost.py). Long on purpose: each ``# u = ...``
+    block is one ``Aff`` operation of ``one_cycle``'s loop, written out (a helper call per
+    operation was most of the cost it removes)."""
+    iaep, vp, ur = g.iaep, g.vp, g.ur
+    iv, ie, vpv, vpe, urv, ure = iaep.v, iaep.e, vp.v, vp.e, ur.v, ur.e
+    sign = orc.sign4
+    onsets: list[Onset] = []
+    labels: list[str] = []
+    ts0 = segs[0].ts
+    ta, tae, tb, tbe = ts0.v, ts0.e, 0.0, 0.0
+    xa, xae, xb, xbe = x[0].v, x[0].e, x[1].v, x[1].e
+    events = 0
+    si, at_start, nseg = 0, True, len(segs)
+    path = [(ta, tae, tb, tbe, xa, xae, xb, xbe)]
+    moved = False  # t changed since the last corner of the path
+    rates: dict[int, Fl] = {}
+    while si < nseg:
+        if moved:
+            path.append((ta, tae, tb, tbe, xa, xae, xb, xbe))
+            moved = False
+        sg = segs[si]
+        tev, tee = sg.te.v, sg.te.e
+        if events >= max_events:
+            labels.append("chatter")
+            xa, xae, xb, xbe, prot = iv, ie, 0.0, 0.0, False
+            ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
+            continue
+        if prot:
+            # u = const(iaep) - x
+            if ie == 0.0 and xae == 0.0:
+                nv = -xa
+                ua = iv + nv
+                bb = ua - iv
+                uae = abs((iv - (ua - bb)) + (nv - bb))
+            else:
+                ua = iv - xa
+                uae = ie + xae + _U * abs(ua)
+            if xbe == 0.0:
+                nv = -xb
+                ub = 0.0 + nv
+                bb = ub - 0.0
+                ube = abs((0.0 - (ub - bb)) + (nv - bb))
+            else:
+                ub = 0.0 - xb
+                ube = 0.0 + xbe + _U * abs(ub)
+            # w = u.div(vp)
+            if not abs(vpv) > _SAFETY * vpe:
+                raise Undecided("division by a value within its error bound of 0")
+            den = abs(vpv) - vpe
+            wa = ua / vpv
+            wae = (uae + abs(wa) * vpe) / den + _U * abs(wa)
+            wb = ub / vpv
+            wbe = (ube + abs(wb) * vpe) / den + _U * abs(wb)
+            # h = t + w: t_hit
+            if tae == 0.0 and wae == 0.0:
+                ha = ta + wa
+                bb = ha - ta
+                hae = abs((ta - (ha - bb)) + (wa - bb))
+            else:
+                ha = ta + wa
+                hae = tae + wae + _U * abs(ha)
+            if tbe == 0.0 and wbe == 0.0:
+                hb = tb + wb
+                bb = hb - tb
+                hbe = abs((tb - (hb - bb)) + (wb - bb))
+            else:
+                hb = tb + wb
+                hbe = tbe + wbe + _U * abs(hb)
+            # d = t_hit - te: sign(d) < 0 is orc.lt(t_hit, te)
+            if hae == 0.0 and tee == 0.0:
+                nv = -tev
+                da = ha + nv
+                bb = da - ha
+                dae = abs((ha - (da - bb)) + (nv - bb))
+            else:
+                da = ha - tev
+                dae = hae + tee + _U * abs(da)
+            if hbe == 0.0:
+                nv = -0.0
+                db = hb + nv
+                bb = db - hb
+                dbe = abs((hb - (db - bb)) + (nv - bb))
+            else:
+                db = hb - 0.0
+                dbe = hbe + 0.0 + _U * abs(db)
+            if sign(da, dae, db, dbe) < 0:
+                ta, tae, tb, tbe, moved = ha, hae, hb, hbe, True
+                xa, xae, xb, xbe, prot, at_start = iv, ie, 0.0, 0.0, False, False
+                labels.append("s0")
+                events += 1
+                continue
+            # u = te - t
+            if tee == 0.0 and tae == 0.0:
+                nv = -ta
+                ua = tev + nv
+                bb = ua - tev
+                uae = abs((tev - (ua - bb)) + (nv - bb))
+            else:
+                ua = tev - ta
+                uae = tee + tae + _U * abs(ua)
+            if tbe == 0.0:
+                nv = -tb
+                ub = 0.0 + nv
+                bb = ub - 0.0
+                ube = abs((0.0 - (ub - bb)) + (nv - bb))
+            else:
+                ub = 0.0 - tb
+                ube = 0.0 + tbe + _U * abs(ub)
+            # w = u.scale(vp)
+            wa = ua * vpv
+            wae = abs(ua) * vpe + abs(vpv) * uae + uae * vpe + _U * abs(wa)
+            wb = ub * vpv
+            wbe = abs(ub) * vpe + abs(vpv) * ube + ube * vpe + _U * abs(wb)
+            # y = x + w
+            if xae == 0.0 and wae == 0.0:
+                ya = xa + wa
+                bb = ya - xa
+                yae = abs((xa - (ya - bb)) + (wa - bb))
+            else:
+                ya = xa + wa
+                yae = xae + wae + _U * abs(ya)
+            if xbe == 0.0 and wbe == 0.0:
+                yb = xb + wb
+                bb = yb - xb
+                ybe = abs((xb - (yb - bb)) + (wb - bb))
+            else:
+                yb = xb + wb
+                ybe = xbe + wbe + _U * abs(yb)
+            xa, xae, xb, xbe = ya, yae, yb, ybe
+            ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
+            continue
+        tsv, tse, slv, sle, p0v, p0e = sg.ts.v, sg.ts.e, sg.slope.v, sg.slope.e, sg.p0.v, sg.p0.e
+        # u = t - sg.ts
+        if tae == 0.0 and tse == 0.0:
+            nv = -tsv
+            ua = ta + nv
+            bb = ua - ta
+            uae = abs((ta - (ua - bb)) + (nv - bb))
+        else:
+            ua = ta - tsv
+            uae = tae + tse + _U * abs(ua)
+        ub, ube = tb, tbe
+        # w = u.scale(sg.slope)
+        wa = ua * slv
+        wae = abs(ua) * sle + abs(slv) * uae + uae * sle + _U * abs(wa)
+        wb = ub * slv
+        wbe = abs(ub) * sle + abs(slv) * ube + ube * sle + _U * abs(wb)
+        # p = const(sg.p0) + w
+        if p0e == 0.0 and wae == 0.0:
+            pa = p0v + wa
+            bb = pa - p0v
+            pae = abs((p0v - (pa - bb)) + (wa - bb))
+        else:
+            pa = p0v + wa
+            pae = p0e + wae + _U * abs(pa)
+        if wbe == 0.0:
+            pb = 0.0 + wb
+            bb = pb - 0.0
+            pbe = abs((0.0 - (pb - bb)) + (wb - bb))
+        else:
+            pb = 0.0 + wb
+            pbe = 0.0 + wbe + _U * abs(pb)
+        # d = x - p: sign(d) <= 0 is orc.le(x, p)
+        if xae == 0.0 and pae == 0.0:
+            nv = -pa
+            da = xa + nv
+            bb = da - xa
+            dae = abs((xa - (da - bb)) + (nv - bb))
+        else:
+            da = xa - pa
+            dae = xae + pae + _U * abs(da)
+        if xbe == 0.0 and pbe == 0.0:
+            nv = -pb
+            db = xb + nv
+            bb = db - xb
+            dbe = abs((xb - (db - bb)) + (nv - bb))
+        else:
+            db = xb - pb
+            dbe = xbe + pbe + _U * abs(db)
+        if sign(da, dae, db, dbe) <= 0:
+            label = sg.jump if (at_start and sg.jump) else sg.line
+        else:
+            rate = rates.get(si)
+            if rate is None:
+                rate = rates[si] = ur + sg.slope
+            hit = rate > 0
+            if hit:
+                rv, re = rate.v, rate.e
+                # u = x - p
+                if xae == 0.0 and pae == 0.0:
+                    nv = -pa
+                    ua = xa + nv
+                    bb = ua - xa
+                    uae = abs((xa - (ua - bb)) + (nv - bb))
+                else:
+                    ua = xa - pa
+                    uae = xae + pae + _U * abs(ua)
+                if xbe == 0.0 and pbe == 0.0:
+                    nv = -pb
+                    ub = xb + nv
+                    bb = ub - xb
+                    ube = abs((xb - (ub - bb)) + (nv - bb))
+                else:
+                    ub = xb - pb
+                    ube = xbe + pbe + _U * abs(ub)
+                # w = u.div(rate)
+                if not abs(rv) > _SAFETY * re:
+                    raise Undecided("division by a value within its error bound of 0")
+                den = abs(rv) - re
+                wa = ua / rv
+                wae = (uae + abs(wa) * re) / den + _U * abs(wa)
+                wb = ub / rv
+                wbe = (ube + abs(wb) * re) / den + _U * abs(wb)
+                # h = t + w: t_hit
+                if tae == 0.0 and wae == 0.0:
+                    ha = ta + wa
+                    bb = ha - ta
+                    hae = abs((ta - (ha - bb)) + (wa - bb))
+                else:
+                    ha = ta + wa
+                    hae = tae + wae + _U * abs(ha)
+                if tbe == 0.0 and wbe == 0.0:
+                    hb = tb + wb
+                    bb = hb - tb
+                    hbe = abs((tb - (hb - bb)) + (wb - bb))
+                else:
+                    hb = tb + wb
+                    hbe = tbe + wbe + _U * abs(hb)
+                # d = t_hit - te
+                if hae == 0.0 and tee == 0.0:
+                    nv = -tev
+                    da = ha + nv
+                    bb = da - ha
+                    dae = abs((ha - (da - bb)) + (nv - bb))
+                else:
+                    da = ha - tev
+                    dae = hae + tee + _U * abs(da)
+                if hbe == 0.0:
+                    nv = -0.0
+                    db = hb + nv
+                    bb = db - hb
+                    dbe = abs((hb - (db - bb)) + (nv - bb))
+                else:
+                    db = hb - 0.0
+                    dbe = hbe + 0.0 + _U * abs(db)
+                hit = sign(da, dae, db, dbe) < 0
+            if not hit:
+                # u = te - t
+                if tee == 0.0 and tae == 0.0:
+                    nv = -ta
+                    ua = tev + nv
+                    bb = ua - tev
+                    uae = abs((tev - (ua - bb)) + (nv - bb))
+                else:
+                    ua = tev - ta
+                    uae = tee + tae + _U * abs(ua)
+                if tbe == 0.0:
+                    nv = -tb
+                    ub = 0.0 + nv
+                    bb = ub - 0.0
+                    ube = abs((0.0 - (ub - bb)) + (nv - bb))
+                else:
+                    ub = 0.0 - tb
+                    ube = 0.0 + tbe + _U * abs(ub)
+                # w = u.scale(ur)
+                wa = ua * urv
+                wae = abs(ua) * ure + abs(urv) * uae + uae * ure + _U * abs(wa)
+                wb = ub * urv
+                wbe = abs(ub) * ure + abs(urv) * ube + ube * ure + _U * abs(wb)
+                # y = x - w
+                if xae == 0.0 and wae == 0.0:
+                    nv = -wa
+                    ya = xa + nv
+                    bb = ya - xa
+                    yae = abs((xa - (ya - bb)) + (nv - bb))
+                else:
+                    ya = xa - wa
+                    yae = xae + wae + _U * abs(ya)
+                if xbe == 0.0 and wbe == 0.0:
+                    nv = -wb
+                    yb = xb + nv
+                    bb = yb - xb
+                    ybe = abs((xb - (yb - bb)) + (nv - bb))
+                else:
+                    yb = xb - wb
+                    ybe = xbe + wbe + _U * abs(yb)
+                xa, xae, xb, xbe = ya, yae, yb, ybe
+                ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
+                continue
+            # u = t_hit - t
+            if hae == 0.0 and tae == 0.0:
+                nv = -ta
+                ua = ha + nv
+                bb = ua - ha
+                uae = abs((ha - (ua - bb)) + (nv - bb))
+            else:
+                ua = ha - ta
+                uae = hae + tae + _U * abs(ua)
+            if hbe == 0.0 and tbe == 0.0:
+                nv = -tb
+                ub = hb + nv
+                bb = ub - hb
+                ube = abs((hb - (ub - bb)) + (nv - bb))
+            else:
+                ub = hb - tb
+                ube = hbe + tbe + _U * abs(ub)
+            # w = u.scale(ur)
+            wa = ua * urv
+            wae = abs(ua) * ure + abs(urv) * uae + uae * ure + _U * abs(wa)
+            wb = ub * urv
+            wbe = abs(ub) * ure + abs(urv) * ube + ube * ure + _U * abs(wb)
+            # y = x - w
+            if xae == 0.0 and wae == 0.0:
+                nv = -wa
+                ya = xa + nv
+                bb = ya - xa
+                yae = abs((xa - (ya - bb)) + (nv - bb))
+            else:
+                ya = xa - wa
+                yae = xae + wae + _U * abs(ya)
+            if xbe == 0.0 and wbe == 0.0:
+                nv = -wb
+                yb = xb + nv
+                bb = yb - xb
+                ybe = abs((xb - (yb - bb)) + (nv - bb))
+            else:
+                yb = xb - wb
+                ybe = xbe + wbe + _U * abs(yb)
+            xa, xae, xb, xbe = ya, yae, yb, ybe
+            ta, tae, tb, tbe, moved = ha, hae, hb, hbe, True
+            # u = t - sg.ts
+            if tae == 0.0 and tse == 0.0:
+                nv = -tsv
+                ua = ta + nv
+                bb = ua - ta
+                uae = abs((ta - (ua - bb)) + (nv - bb))
+            else:
+                ua = ta - tsv
+                uae = tae + tse + _U * abs(ua)
+            ub, ube = tb, tbe
+            # w = u.scale(sg.slope)
+            wa = ua * slv
+            wae = abs(ua) * sle + abs(slv) * uae + uae * sle + _U * abs(wa)
+            wb = ub * slv
+            wbe = abs(ub) * sle + abs(slv) * ube + ube * sle + _U * abs(wb)
+            # p = const(sg.p0) + w
+            if p0e == 0.0 and wae == 0.0:
+                pa = p0v + wa
+                bb = pa - p0v
+                pae = abs((p0v - (pa - bb)) + (wa - bb))
+            else:
+                pa = p0v + wa
+                pae = p0e + wae + _U * abs(pa)
+            if wbe == 0.0:
+                pb = 0.0 + wb
+                bb = pb - 0.0
+                pbe = abs((0.0 - (pb - bb)) + (wb - bb))
+            else:
+                pb = 0.0 + wb
+                pbe = 0.0 + wbe + _U * abs(pb)
+            label = sg.line
+        events += 1
+        # d = const(iaep) - p: sign(d) < 0 is orc.lt(const(iaep), p)
+        if ie == 0.0 and pae == 0.0:
+            nv = -pa
+            da = iv + nv
+            bb = da - iv
+            dae = abs((iv - (da - bb)) + (nv - bb))
+        else:
+            da = iv - pa
+            dae = ie + pae + _U * abs(da)
+        if pbe == 0.0:
+            nv = -pb
+            db = 0.0 + nv
+            bb = db - 0.0
+            dbe = abs((0.0 - (db - bb)) + (nv - bb))
+        else:
+            db = 0.0 - pb
+            dbe = 0.0 + pbe + _U * abs(db)
+        chat = sign(da, dae, db, dbe) < 0
+        onsets.append(Onset(_aff4(ta, tae, tb, tbe), label, chat))
+        labels.append(label)
+        prot, at_start = True, False
+        if chat:
+            xa, xae, xb, xbe, prot = iv, ie, 0.0, 0.0, False
+            ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
+    path.append((ta, tae, tb, tbe, xa, xae, xb, xbe))
+    corners = tuple((_aff4(*c[:4]), _aff4(*c[4:])) for c in path)
+    return CycleOut(corners[-1][1], prot, tuple(onsets), tuple(labels), corners)
+
+
+def _aff4(av: float, ae: float, bv: float, be: float) -> Aff:
+    return _tnew(Aff, (Fl(av, ae), Fl(bv, be)))
+
+
+def _one_cycle_q(g: Geometry, segs, x: Aff, prot: bool, orc, max_events: int, corners: bool):
+    """``one_cycle`` in rationals, for a replaying oracle (``orc.next4``: the comparisons of
+    forms given as integers): each form is kept as the numerators and denominators of its
+    two coefficients (``xan / xad + xbn / xbd * y``), not reduced, so no ``Fraction`` (a gcd
+    and several Python calls per operation) is built between the cycle's start and its
+    outputs. Exact arithmetic: every output equals the ``Fraction`` one (values, not
+    roundings), and the oracle sees the same comparisons in the same order. Written out as
+    ``_one_cycle_fl`` is (one ``# u = ...`` block per ``Aff`` operation of the loop)."""
+    iaep, vp, ur = g.iaep, g.vp, g.ur
+    in_, id_ = iaep.numerator, iaep.denominator
+    vpn_, vpd_ = vp.numerator, vp.denominator
+    vpn, vpd = (vpn_, vpd_) if vpn_ > 0 else (-vpn_, -vpd_)  # f / vp = f * (vpd / vpn)
+    urn, urd = ur.numerator, ur.denominator
+    nx = orc.next4
+    onsets: list[Onset] = []
+    labels: list[str] = []
+    ts0 = segs[0].ts
+    tan, tad, tbn, tbd = ts0.numerator, ts0.denominator, 0, 1
+    xan, xad, xbn, xbd = x[0].numerator, x[0].denominator, x[1].numerator, x[1].denominator
+    events = 0
+    si, at_start, nseg = 0, True, len(segs)
+    path = [(tan, tad, tbn, tbd, xan, xad, xbn, xbd)]
+    moved = False  # t changed since the last corner of the path
+    while si < nseg:
+        if moved:
+            if corners:
+                path.append((tan, tad, tbn, tbd, xan, xad, xbn, xbd))
+            moved = False
+            if max(tad, tbd, xad, xbd).bit_length() > _QBITS:
+                tan, tad, tbn, tbd = _qreduce(tan, tad, tbn, tbd)
+                xan, xad, xbn, xbd = _qreduce(xan, xad, xbn, xbd)
+        sg = segs[si]
+        ten, ted = sg.te.numerator, sg.te.denominator
+        if events >= max_events:
+            labels.append("chatter")
+            xan, xad, xbn, xbd, prot = in_, id_, 0, 1, False
+            tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+            continue
+        if prot:
+            if vpn == 0:
+                raise ZeroDivisionError("Fraction division by zero (vp)")
+            # u = const(iaep) - x
+            if id_ == xad:
+                uan, uad = in_ - xan, id_
+            else:
+                uan, uad = in_ * xad - xan * id_, id_ * xad
+            if 1 == xbd:
+                ubn, ubd = 0 - xbn, 1
+            else:
+                ubn, ubd = 0 * xbd - xbn * 1, 1 * xbd
+            # w = u.div(vp)
+            wan, wad = uan * vpd, uad * vpn
+            wbn, wbd = ubn * vpd, ubd * vpn
+            # h = t + w: t_hit
+            if tad == wad:
+                han, had = tan + wan, tad
+            else:
+                han, had = tan * wad + wan * tad, tad * wad
+            if tbd == wbd:
+                hbn, hbd = tbn + wbn, tbd
+            else:
+                hbn, hbd = tbn * wbd + wbn * tbd, tbd * wbd
+            if nx((han, had, hbn, hbd), (ten, ted, 0, 1)) < 0:
+                tan, tad, tbn, tbd, moved = han, had, hbn, hbd, True
+                xan, xad, xbn, xbd, prot, at_start = in_, id_, 0, 1, False, False
+                labels.append("s0")
+                events += 1
+                continue
+            # u = te - t
+            if ted == tad:
+                uan, uad = ten - tan, ted
+            else:
+                uan, uad = ten * tad - tan * ted, ted * tad
+            if 1 == tbd:
+                ubn, ubd = 0 - tbn, 1
+            else:
+                ubn, ubd = 0 * tbd - tbn * 1, 1 * tbd
+            # w = u.scale(vp)
+            wan, wad = uan * vpn_, uad * vpd_
+            wbn, wbd = ubn * vpn_, ubd * vpd_
+            # y = x + w
+            if xad == wad:
+                yan, yad = xan + wan, xad
+            else:
+                yan, yad = xan * wad + wan * xad, xad * wad
+            if xbd == wbd:
+                ybn, ybd = xbn + wbn, xbd
+            else:
+                ybn, ybd = xbn * wbd + wbn * xbd, xbd * wbd
+            xan, xad, xbn, xbd = yan, yad, ybn, ybd
+            tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+            continue
+        ts, sl, p0 = sg.ts, sg.slope, sg.p0
+        tsn, tsd, sln, sld = ts.numerator, ts.denominator, sl.numerator, sl.denominator
+        p0n, p0d = p0.numerator, p0.denominator
+        # u = t - sg.ts
+        if tad == tsd:
+            uan, uad = tan - tsn, tad
+        else:
+            uan, uad = tan * tsd - tsn * tad, tad * tsd
+        ubn, ubd = tbn, tbd
+        # w = u.scale(sg.slope)
+        wan, wad = uan * sln, uad * sld
+        wbn, wbd = ubn * sln, ubd * sld
+        # p = const(sg.p0) + w
+        if p0d == wad:
+            pan, pad = p0n + wan, p0d
+        else:
+            pan, pad = p0n * wad + wan * p0d, p0d * wad
+        if 1 == wbd:
+            pbn, pbd = 0 + wbn, 1
+        else:
+            pbn, pbd = 0 * wbd + wbn * 1, 1 * wbd
+        if nx((xan, xad, xbn, xbd), (pan, pad, pbn, pbd)) <= 0:
+            label = sg.jump if (at_start and sg.jump) else sg.line
+        else:
+            rate = ur + sl
+            hit = rate > 0
+            if hit:
+                rn, rd = rate.numerator, rate.denominator
+                # u = x - p
+                if xad == pad:
+                    uan, uad = xan - pan, xad
+                else:
+                    uan, uad = xan * pad - pan * xad, xad * pad
+                if xbd == pbd:
+                    ubn, ubd = xbn - pbn, xbd
+                else:
+                    ubn, ubd = xbn * pbd - pbn * xbd, xbd * pbd
+                # w = u.div(rate)
+                wan, wad = uan * rd, uad * rn
+                wbn, wbd = ubn * rd, ubd * rn
+                # h = t + w: t_hit
+                if tad == wad:
+                    han, had = tan + wan, tad
+                else:
+                    han, had = tan * wad + wan * tad, tad * wad
+                if tbd == wbd:
+                    hbn, hbd = tbn + wbn, tbd
+                else:
+                    hbn, hbd = tbn * wbd + wbn * tbd, tbd * wbd
+                hit = nx((han, had, hbn, hbd), (ten, ted, 0, 1)) < 0
+            if not hit:
+                # u = te - t
+                if ted == tad:
+                    uan, uad = ten - tan, ted
+                else:
+                    uan, uad = ten * tad - tan * ted, ted * tad
+                if 1 == tbd:
+                    ubn, ubd = 0 - tbn, 1
+                else:
+                    ubn, ubd = 0 * tbd - tbn * 1, 1 * tbd
+                # w = u.scale(ur)
+                wan, wad = uan * urn, uad * urd
+                wbn, wbd = ubn * urn, ubd * urd
+                # y = x - w
+                if xad == wad:
+                    yan, yad = xan - wan, xad
+                else:
+                    yan, yad = xan * wad - wan * xad, xad * wad
+                if xbd == wbd:
+                    ybn, ybd = xbn - wbn, xbd
+                else:
+                    ybn, ybd = xbn * wbd - wbn * xbd, xbd * wbd
+                xan, xad, xbn, xbd = yan, yad, ybn, ybd
+                tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+                continue
+            # u = t_hit - t
+            if had == tad:
+                uan, uad = han - tan, had
+            else:
+                uan, uad = han * tad - tan * had, had * tad
+            if hbd == tbd:
+                ubn, ubd = hbn - tbn, hbd
+            else:
+                ubn, ubd = hbn * tbd - tbn * hbd, hbd * tbd
+            # w = u.scale(ur)
+            wan, wad = uan * urn, uad * urd
+            wbn, wbd = ubn * urn, ubd * urd
+            # y = x - w
+            if xad == wad:
+                yan, yad = xan - wan, xad
+            else:
+                yan, yad = xan * wad - wan * xad, xad * wad
+            if xbd == wbd:
+                ybn, ybd = xbn - wbn, xbd
+            else:
+                ybn, ybd = xbn * wbd - wbn * xbd, xbd * wbd
+            xan, xad, xbn, xbd = yan, yad, ybn, ybd
+            tan, tad, tbn, tbd, moved = han, had, hbn, hbd, True
+            # u = t - sg.ts
+            if tad == tsd:
+                uan, uad = tan - tsn, tad
+            else:
+                uan, uad = tan * tsd - tsn * tad, tad * tsd
+            ubn, ubd = tbn, tbd
+            # w = u.scale(sg.slope)
+            wan, wad = uan * sln, uad * sld
+            wbn, wbd = ubn * sln, ubd * sld
+            # p = const(sg.p0) + w
+            if p0d == wad:
+                pan, pad = p0n + wan, p0d
+            else:
+                pan, pad = p0n * wad + wan * p0d, p0d * wad
+            if 1 == wbd:
+                pbn, pbd = 0 + wbn, 1
+            else:
+                pbn, pbd = 0 * wbd + wbn * 1, 1 * wbd
+            label = sg.line
+        events += 1
+        chat = nx((in_, id_, 0, 1), (pan, pad, pbn, pbd)) < 0
+        onsets.append(Onset(_q4(tan, tad, tbn, tbd), label, chat))
+        labels.append(label)
+        prot, at_start = True, False
+        if chat:
+            xan, xad, xbn, xbd, prot = in_, id_, 0, 1, False
+            tan, tad, tbn, tbd, si, at_start, moved = ten, ted, 0, 1, si + 1, True, True
+    end = (tan, tad, tbn, tbd, xan, xad, xbn, xbd)
+    path = (*path, end) if corners else (end,)
+    out = tuple((_q4(*c[:4]), _q4(*c[4:])) for c in path)
+    return CycleOut(out[-1][1], prot, tuple(onsets), tuple(labels), out if corners else ())
+
+
+_QBITS = 2048  # _one_cycle_q reduces its state's fractions when a denominator grows past this
+
+
+def _qreduce(an: int, ad: int, bn: int, bd: int) -> tuple[int, int, int, int]:
+    ga, gb = math.gcd(an, ad), math.gcd(bn, bd)
+    return an // ga, ad // ga, bn // gb, bd // gb
+
+
+def _q4(an: int, ad: int, bn: int, bd: int) -> Aff:
+    """The form an / ad + (bn / bd) y in ``Fraction`` (reduced; denominators > 0)."""
+    return _tnew(Aff, (Fraction(an, ad), Fraction(bn, bd)))

@@ -22,6 +22,7 @@ Public API (names promised in the issues)::
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import functools
 import math
@@ -42,8 +43,13 @@ from legjax.theory.cycle import (
     Oracle,
     TooCostly,
     Undecided,
+    _amap,
+    _asub,
+    _at,
     _fl,
+    _q4,
     _root,
+    _sign_at,
     fmax,
     one_cycle,
 )
@@ -148,7 +154,18 @@ def _delta(s1, s0, lo, hi) -> float | Fl:
     floats: an enclosure of it (``fmax`` decides nothing)."""
     if s1[1] != s0[1]:
         return math.inf
-    d = s1[0] - s0[0]
+    f, g = s1[0], s0[0]
+    if type(lo) is Fl and type(f[0]) is Fl and type(g[0]) is Fl:
+        # fmax(abs(d.at(lo)), abs(d.at(hi))) on the fused kernels (the same operations)
+        d = _asub(f, g)
+        u, w = _at(d, lo), _at(d, hi)
+        uv, ue, wv, we = abs(u.v), u.e, abs(w.v), w.e
+        if uv - ue >= wv + we:
+            return Fl(uv, ue)
+        if wv - we >= uv + ue:
+            return Fl(wv, we)
+        return Fl(max(uv, wv), max(ue, we))
+    d = f - g
     if type(lo) is Fl:
         return fmax(abs(d.at(lo)), abs(d.at(hi)))
     return float(max(abs(d.at(lo)), abs(d.at(hi))))
@@ -177,16 +194,40 @@ class _Shadow:
             a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
         self.segs, self.max_events, self.maps, self.forms = self.g.segments(), max_events, {}, {}
         self.rounded: dict = {}  # the maps' coefficients as guarded floats
+        # (colour, prefix) -> the two sides (f, g) of the comparison after the prefix, kept
+        # by the full replays of ``cycle``: ``form`` subtracts them when asked (most forms
+        # asked for are those of a cycle already replayed), instead of a replay of its own
+        self.sides: dict = {}
+        self.path_forms: dict = {}  # theory.jump.path_forms's cache
 
     def cycle(self, prot: bool, signs: tuple[int, ...]):
         """(state map, color, onset-time map or None) of one cycle, affine in the start y."""
         key = (prot, signs)
         if key not in self.maps:
             y = Aff(Fraction(0), Fraction(1))
-            out = one_cycle(self.g, self.segs, y, prot, _Replay(signs), self.max_events)
+            orc = _Replay(signs, sides=[])
+            out = one_cycle(self.g, self.segs, y, prot, orc, self.max_events, corners=False)
             t = out.onsets[0].t if out.onsets else None  # the first onset's time
             self.maps[key] = (out.x, out.prot, t)
+            for i, fg in enumerate(orc.sides):  # a form depends on its prefix alone
+                self.sides.setdefault((prot, signs[:i]), fg)
         return self.maps[key]
+
+    def cycle_forms(self, prot: bool, signs: tuple[int, ...]) -> list[Aff]:
+        """The forms (f - g, affine in the start y) of every comparison of the cycle on the
+        decision path (prot, signs), in order."""
+        self.cycle(prot, signs)
+        return [self._form((prot, signs[:i])) for i in range(len(signs))]
+
+    def _form(self, key) -> Aff:
+        """The form cached for key = (colour, prefix), from a replay's sides; KeyError if no
+        replay has met it."""
+        if key not in self.forms:
+            f, g = self.sides[key]
+            if type(f) is not Aff:  # the integers of the rational cycle
+                f, g = _q4(*f), _q4(*g)
+            self.forms[key] = f - g
+        return self.forms[key]
 
     def form(self, state: Aff, prot: bool, prefix: tuple[int, ...], x=None) -> Aff:
         """The exact form (affine in x0) of the comparison that follows the decisions
@@ -200,12 +241,14 @@ class _Shadow:
         depends on its prefix alone, so a continuation that decides otherwise than the
         guarded cycle later does only caches forms nobody asks for."""
         key = (prot, prefix)
+        if key not in self.forms and key in self.sides:
+            self._form(key)
         if key not in self.forms:
             y = Aff(Fraction(0), Fraction(1))
             go_on = (state, x) if x is not None and len(prefix) >= _CONTINUE else None
             orc = _Replay(prefix, stop=True, forms=(self.forms, prot, go_on))
             try:
-                one_cycle(self.g, self.segs, y, prot, orc, self.max_events)
+                one_cycle(self.g, self.segs, y, prot, orc, self.max_events, corners=False)
             except _Found as f:
                 self.forms[key] = f.h
             if key not in self.forms:
@@ -226,6 +269,7 @@ class _Found(Exception):  # noqa: N818  (not an error: the form a replay stops a
 
 # a prefix at least this long (a chattering cycle) is replayed on to the cycle's end
 _CONTINUE = 8
+_SHORT = 24  # _Replay: replays of at most this many signs run on integers (cycle._one_cycle_q)
 
 
 class _Replay:
@@ -236,21 +280,51 @@ class _Replay:
     point) the comparisons past the signs are decided exactly there (as ``Oracle`` decides
     them exactly: the sign at x, ties by the slope) and their forms cached by prefix."""
 
-    def __init__(self, signs, stop: bool = False, forms=None):
+    def __init__(self, signs, stop: bool = False, forms=None, sides=None):
         self.signs, self.stop, self.forms = tuple(signs), stop, forms
         self.done: list[int] = []
+        self.sides = sides  # a list: every comparison's (f, g) is appended to it
+        # a short cycle is replayed on unreduced integers (``cycle._one_cycle_q``); a long
+        # one (chatter: ~130 comparisons, up to 64 events) grows them faster than reducing
+        # them pays back, so it stays in ``Fraction``
+        self.short = len(self.signs) <= _SHORT and not (forms and forms[2])
+        self._yx = None  # go_on: the exact state at the probe point
+
+    def next4(self, f: tuple, g: tuple) -> int:
+        """``_next`` of two forms given as integers (an, ad, bn, bd) = an / ad + bn / bd y,
+        by the rational cycle (``cycle._one_cycle_q``); ``Fraction`` forms are built only
+        past the recorded signs."""
+        i = len(self.done)
+        if self.sides is not None:
+            self.sides.append((f, g))
+        if i < len(self.signs):
+            sg = self.signs[i]
+            self.done.append(sg)
+            return sg
+        return self._past(_q4(*f), _q4(*g))
 
     def _next(self, f, g) -> int:
         i = len(self.done)
+        if self.sides is not None:
+            self.sides.append((f, g))
         if i < len(self.signs):
             sg = self.signs[i]
-        elif self.forms is not None and self.forms[2] is not None:
+            self.done.append(sg)
+            return sg
+        return self._past(f, g)
+
+    def _past(self, f: Aff, g: Aff) -> int:
+        """The comparison after the recorded signs (module docstring)."""
+        if self.forms is not None and self.forms[2] is not None:
             cache, prot, (state, x) = self.forms
             h = f - g
             cache.setdefault((prot, tuple(self.done)), h)
-            he = _compose(h, state)
-            v = he.a + he.b * x
-            sg = (1 if v > 0 else -1) if v != 0 else (he.b > 0) - (he.b < 0)
+            # the sign of he = h(state) at x, he = _compose(h, state), as Oracle decides it;
+            # he.a + he.b x = h.a + h.b y(x), y(x) the state at x, computed once per replay
+            if self._yx is None:
+                self._yx = state.a + state.b * x
+            sv = _sign_at(h, self._yx)
+            sg = sv if sv else (h.b * state.b > 0) - (h.b * state.b < 0)
         elif self.stop:
             raise _Found(f - g)
         else:
@@ -270,19 +344,43 @@ def _compose(m: Aff, s: Aff) -> Aff:
     return Aff(m.a + m.b * s.a, m.b * s.b)
 
 
+_POWER_RUN = 4  # _Chain.state: runs of this many cycles on one path are one power
+
+
 class _Chain:
     """The exact states of one guarded probe, affine in x0, composed on demand from the
     exact one-cycle maps (``_Shadow``) of the decision paths its cycles took."""
 
     def __init__(self, shadow: _Shadow):
-        self.shadow, self.keys, self.ex = shadow, [], [Aff(Fraction(0), Fraction(1))]
+        self.shadow, self.keys = shadow, []
+        self.ex = {0: Aff(Fraction(0), Fraction(1))}  # k -> exact state, where computed
+        self.known = [0]  # the k of ``ex``, sorted
 
     def state(self, k: int) -> Aff:
-        """The exact state after k cycles."""
-        while len(self.ex) <= k:
-            m = self.shadow.cycle(*self.keys[len(self.ex) - 1])[0]
-            self.ex.append(_compose(m, self.ex[-1]))
-        return self.ex[k]
+        """The exact state after k cycles, from the nearest one computed before it: a run
+        of L >= ``_POWER_RUN`` cycles on one path (skipped cycles, a slow drift) as the
+        L-th power of its map in one step (rationals: the same value as L compositions, at
+        the cost of one, where the compositions' denominators grow with every cycle)."""
+        if k in self.ex:
+            return self.ex[k]
+        j = self.known[bisect.bisect_right(self.known, k) - 1]
+        st, keys = self.ex[j], self.keys
+        while j < k:
+            key, n = keys[j], 1
+            while j + n < k and keys[j + n] == key:
+                n += 1
+            m = self.shadow.cycle(*key)[0]
+            if n < _POWER_RUN:
+                n = 1
+            elif m.b == 1:
+                m = Aff(m.a * n, m.b)
+            else:
+                sn = m.b**n
+                m = Aff(m.a * (sn - 1) / (m.b - 1), sn)
+            st, j = _compose(m, st), j + n
+            self.ex[j] = st
+            bisect.insort(self.known, j)
+        return st
 
     def step(self, k: int, x: Aff) -> Aff:
         """Cycle k applied to the guarded state x as one affine map y -> t + s y, its
@@ -292,6 +390,8 @@ class _Chain:
             m = self.shadow.cycle(*key)[0]
             self.shadow.rounded[key] = (_fl(m.a), _fl(m.b))
         t, s = self.shadow.rounded[key]
+        if type(x[0]) is Fl and type(x[1]) is Fl:
+            return _amap(t, s, x)
         return Aff(t + s * x.a, s * x.b)
 
     def time(self, k: int) -> Aff:
@@ -436,10 +536,8 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
     pc = Piece(
         orc.lo, orc.hi, xs.b, xs.a, prot_n, tuple(seqs),
         len(out.onsets) if out is not None else 0, first, chat, status, n_it, q, len(seqs),
-        phase_l,
+        phase_l, None, None if chain is None else chain.values(len(seqs), first is not None),
     )  # fmt: skip
-    if chain is not None:
-        pc = dataclasses.replace(pc, exact=chain.values(len(seqs), first is not None))
     return pc, orc.hi_form
 
 
@@ -457,8 +555,8 @@ def _skip(
     key = chain.keys[-1]
     if states[-1][1] != key[0]:
         return 0  # the cycle changed colour: the next one is on another path
-    past = tuple(st.at(orc.x) for st, _ in states[-2:-9:-1])  # 1..7 cycles back
-    m = jump.skippable(chain.shadow, key, states[-1][0].at(orc.x), past, run, m_max, TOL)
+    past = tuple(_at(st, orc.x) for st, _ in states[-2:-9:-1])  # 1..7 cycles back
+    m = jump.skippable(chain.shadow, key, _at(states[-1][0], orc.x), past, run, m_max, TOL)
     if not m:
         return 0
     k0 = len(chain.keys)
@@ -466,7 +564,7 @@ def _skip(
     t, s = chain.shadow.rounded[key]  # as _Chain.step: y -> t + s y, the same roundings
     x, prot = states[-1]
     for _ in range(m):
-        x = Aff(t + s * x.a, s * x.b)
+        x = _amap(t, s, x)
         states.append((x, prot))
     _skipped_roots(chain, orc, states, key, k0, m)
     seqs.extend([out.labels] * m)
@@ -501,7 +599,7 @@ def _skipped_roots(chain: _Chain, orc: Oracle, states, key, k0: int, m: int) -> 
                 orc.trace.append(sg)
                 continue
             orc.n = len(orc.trace)
-            if orc.sign(Aff(c + d * y.a, d * y.b)) != sg:
+            if orc.sign(_amap(c, d, y)) != sg:
                 raise AssertionError("a skipped cycle left the path it was proved to keep")
     orc.n = len(orc.trace)
 

@@ -99,7 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="every figure panel of the paper, as PNGs",
                        description="Every figure panel of the paper as PNGs, into "
                        "results/reproduce unless -o. The full run (the shipped configs) "
-                       "takes an estimated 3 to 5 hours on 2 cores, nearly all of it the "
+                       "takes an estimated 1.5 to 2.5 hours on 2 cores, most of it the "
                        "400 x 400 M3 chart (docs/reproduction.md); --quick about 1 minute. "
                        "An interrupted run resumes its charts where it stopped. "
                        "Ends with a table of wall times per figure.")  # fmt: skip

@@ -294,16 +294,9 @@ class _Replay:
         """``_next`` of two forms given as integers (an, ad, bn, bd) = an / ad + bn / bd y,
         by the rational cycle (``cycle._one_cycle_q``); ``Fraction`` forms are built only
         past the recorded signs."""
-        i = len(self.done)
-        if self.sides is not None:
-            self.sides.append((f, g))
-        if i < len(self.signs):
-            sg = self.signs[i]
-            self.done.append(sg)
-            return sg
-        return self._past(_q4(*f), _q4(*g))
+        return self._next(f, g, integers=True)
 
-    def _next(self, f, g) -> int:
+    def _next(self, f, g, integers: bool = False) -> int:
         i = len(self.done)
         if self.sides is not None:
             self.sides.append((f, g))
@@ -311,7 +304,7 @@ class _Replay:
             sg = self.signs[i]
             self.done.append(sg)
             return sg
-        return self._past(f, g)
+        return self._past(_q4(*f), _q4(*g)) if integers else self._past(f, g)
 
     def _past(self, f: Aff, g: Aff) -> int:
         """The comparison after the recorded signs (module docstring)."""

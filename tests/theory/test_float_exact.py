@@ -180,7 +180,7 @@ def test_cli_does_not_keep_a_float_walk_theory_cube(tmp_path, capsys):
     assert "float walk" in err and "--overwrite" in err and err.count("\n") == 1
 
 
-def test_a_walk_too_costly_to_decide_exactly_is_flagged_not_stalled():
+def test_a_walk_too_costly_to_decide_exactly_is_flagged_not_stalled(monkeypatch):
     """M3 at vbar = 1 - 2**-53 (a hypothesis draw of test_density_matches_histogram_of_phi_star):
     1 - vbar is one ulp, every cycle's comparisons are too close to call in floats, and the
     exact recomputation's rationals grew past 25,000 bits and ran for many minutes (the suite
@@ -191,9 +191,13 @@ def test_a_walk_too_costly_to_decide_exactly_is_flagged_not_stalled():
     from legjax.theory import cycle
 
     v = math.nextafter(1.0, 0.0)
+    budget = cycle.EXACT_BUDGET
+    # a fifth of the budget (still twice what paper points need) stops the walk 5x sooner
+    monkeypatch.setattr(cycle, "EXACT_BUDGET", 20_000_000)
     with pytest.warns(theory.PrecisionWarning, match="exact"):
         m = theory.asymptotic(3, v, 0.1, "protraction")
     assert m.arithmetic == "float (exact too costly)"
+    monkeypatch.setattr(cycle, "EXACT_BUDGET", budget)
     assert cycle.EXACT_BUDGET >= 100
     assert theory.asymptotic(3, 0.5, 0.6, "protraction").arithmetic == "guarded"
     for start in theory.STARTS:

@@ -346,12 +346,6 @@ def _chart(args) -> int:
     return 0
 
 
-def _chart_hash(text: str) -> str:
-    from legjax.theory import chart
-
-    return chart.config_hash(text)
-
-
 def _identity(path: Path) -> tuple[str, str, str] | None:
     """``(kind, method, config hash)`` of the legjax file at ``path`` (kind "sweep",
     "theory" or "chart"), None if it is no readable legjax cube or chart."""
@@ -363,7 +357,9 @@ def _identity(path: Path) -> tuple[str, str, str] | None:
     except (OSError, ValueError):
         return None
     if attrs.get("kind") == "chart":
-        return ("chart", "chart", _chart_hash(str(attrs.get("config", ""))))
+        from legjax.theory import chart
+
+        return ("chart", "chart", chart.config_hash(str(attrs.get("config", ""))))
     if "config_hash" not in attrs:
         return None
     method = str(attrs.get("method", "?"))

@@ -87,10 +87,10 @@ def _trace_context() -> tuple:
         return (jax.config.read("jax_enable_x64"), repr(jax.config.jax_default_device))
 
 
-def signature(args: tuple) -> tuple:
-    """The in-process key of a call: tree structure, each leaf's shape, dtype, weak type and
-    sharding, and the thread's JAX trace context."""
-    leaves, tree = jax.tree.flatten(args)
+def signature(leaves: list, tree) -> tuple:
+    """The in-process key of a call (its arguments flattened: ``jax.tree.flatten``): tree
+    structure, each leaf's shape, dtype, weak type and sharding, and the thread's JAX trace
+    context."""
     return (tree, tuple(_leaf_key(x) for x in leaves), _trace_context())
 
 
@@ -145,7 +145,6 @@ def _store(path: Path, compiled) -> None:
     shardings = jax.tree.leaves((compiled.input_shardings, compiled.output_shardings))
     ids = sorted({d.id for s in shardings for d in s.device_set})
     blob = pickle.dumps((ids, se.serialize(compiled)), protocol=pickle.HIGHEST_PROTOCOL)
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -227,10 +226,10 @@ class CachedJit:
         self._lock = threading.Lock()  # Dask worker threads share one process's kernels
 
     def __call__(self, *args):
-        leaves = jax.tree.leaves(args)
+        leaves, tree = jax.tree.flatten(args)
         if jax.config.jax_disable_jit or any(isinstance(x, jax.core.Tracer) for x in leaves):
             return self.jitted(*args)  # under a transformation: jit composes, AOT does not
-        key = signature(args)
+        key = signature(leaves, tree)
         fn = self._compiled.get(key)
         if fn is None:
             with self._lock:

@@ -182,11 +182,18 @@ def _fl(q: Fraction) -> Fl:
 
     On integers: float(q) and float(|Fraction(v) - q|) are the correctly rounded quotients
     n / d and |a d - n b| / (b d) (v = a / b), which Python's int division gives as they
-    are, without the reductions of ``Fraction``'s arithmetic."""
+    are, without the reductions of ``Fraction``'s arithmetic.
+
+    Beyond the float range (|q| > the largest float: the root of a nearly flat form, M3 at
+    alpha3 = 2.5) it is the infinity of its sign with bound 0, which compares with every
+    finite float as q does (Python's division raises there instead of rounding)."""
     if type(q) is float:
         return Fl(q, 0.0)
     n, d = q.numerator, q.denominator
-    v = n / d
+    try:
+        v = n / d
+    except OverflowError:
+        return Fl(math.inf if n > 0 else -math.inf, 0.0)
     a, b = v.as_integer_ratio()
     return Fl(v, abs(a * d - n * b) / (b * d) * (1 + 4 * _U))
 

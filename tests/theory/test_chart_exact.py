@@ -5,6 +5,7 @@ arithmetic on ``Fraction(float)`` inputs (every float is a dyadic rational), reg
 ``python experiments/chart_references.py`` (tests/data/README.md); the float charts are
 computed here with the float inputs of the same cells."""
 
+import math
 from fractions import Fraction as F
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from legjax.theory import chart, paper
-from legjax.theory.cycle import Fl, Geometry, Undecided
+from legjax.theory.cycle import Fl, Geometry, Undecided, _fl
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 KW = dict(nx=2001, n_max=60, band=0.05, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
@@ -164,3 +165,30 @@ def test_m3_float_pep_has_the_exact_pieces(v, a3):
         == labels(Geometry(Fl(v), tuple(Fl(x) for x in a), Fl(1.0), Fl(-1.0), Fl(0.1), Fl(1.0)))
         == want
     )
+
+
+def test_rational_beyond_the_float_range_rounds_to_an_infinity_that_orders_as_it_does():
+    """The root -a/b of a form with an exact b ~ 1e-400 (M3's chatter, alpha3 = 2.5) lies
+    beyond the float range; Python's int division raises OverflowError there, which used to
+    crash the M3 chart at its last column. As a guarded float it is the infinity of its sign,
+    bound 0: below / above every finite float, as the rational is."""
+    for q in (F(-(10**400), 3), F(10**400, 7), F(2**1024)):
+        f = _fl(q)
+        assert f.e == 0.0 and math.isinf(f.v) and (f.v > 0) == (q > 0)
+        for c in (-1.7976931348623157e308, -1.0, 0.0, 2.5, 1.7976931348623157e308):
+            assert (f.v < c) == (q < F(c))
+    assert _fl(F(1, 3)).v == 1 / 3  # in range: the correctly rounded quotient, as before
+
+
+def test_m3_chart_cell_at_alpha3_2_5_is_the_exact_cell():
+    """The 400 x 400 M3 chart's cell (vbar = 0.7999999999999999, alpha3 = 2.5), where the
+    guarded walk met a root beyond the float range (the crash above), classifies as the
+    walk in rationals on the same dyadic inputs (``classify`` of ``Fraction`` inputs)."""
+    v, a = 0.7999999999999999, 2.5
+    kw = dict(KW, n_max=120)
+    got = chart.classify(3, v, a, **kw)
+    exact_geom = {k: F(kw.pop(k)) for k in ("iaep", "ipep", "c", "vp")}
+    want = chart.classify(3, F(v), F(a), **kw, **exact_geom)
+    assert not got["exact_fallback"]
+    for f in (*FIELDS, "compression"):
+        assert np.array_equal(np.asarray(got[f]), np.asarray(want[f])), f

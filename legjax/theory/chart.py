@@ -260,8 +260,24 @@ def _row(args) -> dict[str, np.ndarray]:
     """One vbar row of the chart: ``classify``'s fields over the alphas, as arrays with a
     leading alpha axis (the signature as a unicode array: a row store needs no pickles)."""
     mechanism, vbar, alphas, kw = args
-    cells = [classify(mechanism, float(vbar), float(a), **kw) for a in alphas]
+    cells = [_cell(mechanism, float(vbar), float(a), kw) for a in alphas]
     return {f: np.array([c[f] for c in cells]) for f in ROW_FIELDS}
+
+
+class ChartCellError(RuntimeError):
+    """A chart cell whose classification failed: a bug, named by its cell so that it can be
+    rerun alone (``classify``) and reported."""
+
+
+def _cell(mechanism: int, vbar: float, alpha: float, kw: dict) -> dict[str, Any]:
+    try:
+        return classify(mechanism, vbar, alpha, **kw)
+    except Exception as e:
+        args = ", ".join(f"{k}={v!r}" for k, v in kw.items())
+        raise ChartCellError(f"the M{mechanism} chart cell (vbar, alpha) = ({vbar!r}, "
+                             f"{alpha!r}) failed: {type(e).__name__}: {e}; rerun it alone "
+                             f"with legjax.theory.chart.classify({mechanism}, {vbar!r}, "
+                             f"{alpha!r}, {args})") from e  # fmt: skip
 
 
 def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
@@ -295,8 +311,13 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs jax
         with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
             futures = {pool.submit(_row, t): i for i, t in tasks.items()}
-            for f in cf.as_completed(futures):
-                finish(futures[f], f.result())
+            try:
+                for f in cf.as_completed(futures):
+                    finish(futures[f], f.result())
+            except ChartCellError:
+                # report now, not after every queued row has run (their results unkept)
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     return rows
 
 

@@ -126,3 +126,26 @@ def test_reproduce_keeps_a_finished_chart_until_the_run_is_done(tmp_path, monkey
     calls = _count_cells(monkeypatch)
     reproduce._chart(tmp_path, True, 1, {})
     assert calls == []
+
+
+def test_a_failing_cell_is_named_and_the_rows_before_it_are_kept(tmp_path, monkeypatch):
+    """Bug caught: a cell that raises (an OverflowError crashed the M3 chart at (0.8, 2.5))
+    surfaced as a bare traceback with no cell in it, so that neither the user nor a bug
+    report could rerun it. The error names the cell and the ``classify`` call that reruns it;
+    the rows finished before it stay in the store."""
+    cfg = chart.load_chart_config(_cfg(tmp_path))
+    real = chart.classify
+
+    def failing(mech, v, a, **kw):
+        if v == 0.9:
+            raise OverflowError("integer division result too large for a float")
+        return real(mech, v, a, **kw)
+
+    monkeypatch.setattr(chart, "classify", failing)
+    out = tmp_path / "c.nc"
+    with pytest.raises(chart.ChartCellError) as e:
+        chart.run_chart(cfg, store=chart.chart_store(out, cfg))
+    msg = str(e.value)
+    assert f"(vbar, alpha) = (0.9, {float(cfg.alpha[0])!r})" in msg
+    assert "OverflowError: integer division" in msg and f"classify({cfg.mechanism}, 0.9," in msg
+    assert chart.chart_store(out, cfg).done() == {0, 1}

@@ -1,9 +1,15 @@
 """`legjax reproduce --quick` regenerates every panel of the paper (issue 7)."""
 
+from conftest import TINY_QUICK_CHART
+
 from legjax import cli, reproduce
 
 
-def test_reproduce_quick_writes_every_panel(tmp_path, capsys):
+def test_reproduce_quick_writes_every_panel(tmp_path, capsys, monkeypatch):
+    """Catches a panel not written (or not a PNG), a timing line missing or out of order,
+    and a chart row store left behind."""
+    monkeypatch.setattr(reproduce, "QUICK_CHART", TINY_QUICK_CHART)
+    monkeypatch.setattr(reproduce, "QUICK_CHART_M3", TINY_QUICK_CHART)
     out = tmp_path / "repro"
     assert cli.main(["reproduce", "--quick", "-o", str(out), "-q"]) == 0
     names = reproduce.expected_files()

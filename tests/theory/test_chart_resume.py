@@ -149,3 +149,15 @@ def test_a_failing_cell_is_named_and_the_rows_before_it_are_kept(tmp_path, monke
     assert f"(vbar, alpha) = (0.9, {float(cfg.alpha[0])!r})" in msg
     assert "OverflowError: integer division" in msg and f"classify({cfg.mechanism}, 0.9," in msg
     assert chart.chart_store(out, cfg).done() == {0, 1}
+
+
+def test_rows_from_a_pool_of_workers_equal_those_computed_here(tmp_path):
+    """The worker-pool path of ``run_chart`` (spawned processes, rows arriving in any order):
+    bugs caught are a row put in another row's place, a field lost in the pickling back,
+    and a row not saved to the store. The reference is the same chart in this process."""
+    here = chart.run_chart(chart.load_chart_config(_cfg(tmp_path)))
+    cfg = chart.load_chart_config(_cfg(tmp_path), ["chart.workers=2"])
+    out = tmp_path / "pool.nc"
+    pooled = chart.run_chart(cfg, store=chart.chart_store(out, cfg))
+    _same(here, pooled)
+    assert pooled.attrs["workers"] == 2 and chart.chart_store(out, cfg).done() == {0, 1, 2}

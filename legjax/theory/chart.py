@@ -201,21 +201,6 @@ def _exact_breakpoints(pm, x: np.ndarray):
     return type(pm)(tuple(pieces), pm.geometry, pm.start, pm.n)
 
 
-def _grid(a, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(``a.iterations(x)``, ``a.phi_star(x)``) with one piece lookup for both: per-piece
-    values gathered by piece index (the same float operations per start as
-    ``Asymptotic.phi_star``, which loops over the pieces; x must be increasing)."""
-    idx = a.index(x)  # -1 outside the domain: the fill, last in each table
-    T1 = float(a.geometry.T1)
-    ps = a.pieces
-    it = np.array([p.l if p.status == "finite" else -1 for p in ps] + [-1])
-    ok = np.array([p.phase_defined for p in ps] + [False])
-    ta = np.array([float(p.onset_time.a) if p.phase_defined else 0.0 for p in ps] + [0.0])
-    tb = np.array([float(p.onset_time.b) if p.phase_defined else 0.0 for p in ps] + [0.0])
-    phi = np.where(ok[idx], np.mod((ta[idx] + tb[idx] * x) / T1, 1.0), np.nan)
-    return it[idx], phi
-
-
 def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
     """``classify`` in the arithmetic of its inputs (float, Fraction or Fl)."""
     from legjax import theory
@@ -232,7 +217,8 @@ def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, A
         a = theory.asymptotic(mechanism, vbar, alpha, start, n_max=n_max, **geom)
         asym_pieces.append(len(a.pieces))
         a = _exact_breakpoints(a, x)
-        it, phi = _grid(a, x)
+        idx = a.index(x)  # one piece lookup for both fields
+        it, phi = a.iterations(x, idx), a.phi_star(x, idx)
         iters.append(-1 if np.any(it < 0) else int(it.max()))
         for p in a.pieces:
             s = "chatter" if p.chatter else p.status

@@ -705,6 +705,11 @@ class PiecewiseMap:
         i = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(self.pieces) - 1)
         return np.where((x >= edges[0]) & (x <= edges[-1]), i, -1)
 
+    def gather(self, idx: np.ndarray, values, fill) -> np.ndarray:
+        """Per-piece ``values`` ((pieces,), one per piece) at piece indices ``idx`` (``index``:
+        any shape, -1 outside the domain, which gets ``fill``)."""
+        return np.array([*values, fill])[idx]
+
     def _field(self, x, get: Callable[[Piece, np.ndarray], np.ndarray], fill):
         x = np.asarray(x, float)
         idx = self.index(x)
@@ -823,9 +828,11 @@ class Asymptotic(PiecewiseMap):
         """(x.shape) str: "finite", "limit", "periodic" or "none"."""
         return self._field(x, lambda p, v: p.status, np.array("none", dtype="<U8"))
 
-    def iterations(self, x) -> np.ndarray:
-        """Smallest l with Sigma^(l+1)(x) = Sigma^l(x); -1 where it is not reached."""
-        return self._field(x, lambda p, v: p.l if p.status == "finite" else -1, -1)
+    def iterations(self, x, idx: np.ndarray | None = None) -> np.ndarray:
+        """Smallest l with Sigma^(l+1)(x) = Sigma^l(x); -1 where it is not reached.
+        idx: ``index(x)`` when the caller has it."""
+        idx = self.index(x) if idx is None else idx
+        return self.gather(idx, [p.l if p.status == "finite" else -1 for p in self.pieces], -1)
 
     def period(self, x) -> np.ndarray:
         """(p, q): period in L1 cycles and L2 onsets per period where periodic, else (0, 0)."""
@@ -833,17 +840,18 @@ class Asymptotic(PiecewiseMap):
         q = self._field(x, lambda p, v: p.q if p.status == "periodic" else 0, 0)
         return per, q
 
-    def phi_star(self, x) -> np.ndarray:
+    def phi_star(self, x, idx: np.ndarray | None = None) -> np.ndarray:
         """Asymptotic relative phase phi* in [0, 1): the onset of L2 in the repeated cycle
-        over T1; NaN where that cycle has no onset or several, chatter, or no convergence."""
-        T1 = float(self.geometry.T1)
-
-        def get(p, v):
-            if not p.phase_defined:
-                return np.nan
-            return np.mod((float(p.onset_time.a) + float(p.onset_time.b) * v) / T1, 1.0)
-
-        return self._field(x, get, np.nan)
+        over T1; NaN where that cycle has no onset or several, chatter, or no convergence.
+        idx: ``index(x)`` when the caller has it."""
+        x = np.asarray(x, float)
+        idx = self.index(x) if idx is None else idx
+        ok = [p.phase_defined for p in self.pieces]
+        t = [p.onset_time if p.phase_defined else Aff(0.0, 0.0) for p in self.pieces]
+        ta = self.gather(idx, [float(f.a) for f in t], 0.0)
+        tb = self.gather(idx, [float(f.b) for f in t], 0.0)
+        phi = np.mod((ta + tb * x) / float(self.geometry.T1), 1.0)
+        return np.where(self.gather(idx, ok, False), phi, np.nan)
 
     def density(self) -> Density:
         """p(phi*) of this Sigma* (``theory.density``)."""

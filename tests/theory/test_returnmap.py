@@ -382,3 +382,34 @@ def test_negative_multiplier_fixed_point_is_a_limit_not_a_two_cycle():
     pieces = len(theory.asymptotic((1, 2), V, (A, 0.25), "retraction").pieces)
     assert abs(d.atoms[0, 1] - at.mean()) <= (pieces - 1) / n, (d.atoms[0, 1], at.mean())
     assert 0.5 < at.mean() < 1  # "most", not all
+
+
+@pytest.mark.parametrize("mech,v,a,start", [(1, 0.9, -0.5, "retraction"),
+                                            (2, 0.6, 0.25, "protraction"),
+                                            (3, 0.3, 1.2, "retraction")])  # fmt: skip
+def test_iterations_and_phi_star_are_their_pieces_values_start_by_start(mech, v, a, start):
+    """``Asymptotic.iterations`` / ``phi_star`` (the chart's fields) gather per-piece values
+    by piece index. Brute force reference: for each start, the piece found by a linear scan
+    (lo <= x < hi, the last piece closed), its l (finite pieces, else -1) and the scalar
+    onset phase. Catches an off-by-one in the gather (the fill row, a start on a breakpoint
+    read as the left piece) and a phase from another piece."""
+    am = theory.asymptotic(mech, v, a, start, n_max=60)
+    edges = [float(p.lo) for p in am.pieces] + [float(am.pieces[-1].hi)]
+    x = np.concatenate([np.linspace(-1.2, 1.2, 301), edges])
+    it, phi = am.iterations(x), am.phi_star(x)
+    assert np.array_equal(it, am.iterations(x, am.index(x)))
+    T1 = float(am.geometry.T1)
+    for k, xk in enumerate(x):
+        inside = [i for i in range(len(am.pieces)) if edges[i] <= xk < edges[i + 1]]
+        if xk == edges[-1]:
+            inside = [len(am.pieces) - 1]
+        if not inside:  # outside [IPEP, IAEP]
+            assert it[k] == -1 and np.isnan(phi[k])
+            continue
+        p = am.pieces[inside[0]]
+        assert it[k] == (p.l if p.status == "finite" else -1)
+        if not p.phase_defined:
+            assert np.isnan(phi[k])
+        else:
+            want = ((float(p.onset_time.a) + float(p.onset_time.b) * float(xk)) / T1) % 1.0
+            assert phi[k] == want

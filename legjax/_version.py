@@ -1,3 +1,23 @@
 """The package version, in one place (importable without importing legjax's layers)."""
 
+import functools
+
 __version__ = "0.1.0"
+
+
+@functools.cache
+def build_id() -> str:
+    """sha256 (16 hex digits) of this installation's Python sources (every ``.py`` file of
+    the package, by relative path): the identity of the code that computes a result. Stores
+    of finished chunks and chart rows record it and refuse to resume under another build, so
+    that one file never mixes the results of two versions of the code (``__version__``
+    alone does not move with every change)."""
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0")
+        h.update(path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]

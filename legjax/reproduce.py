@@ -16,6 +16,7 @@ shows (``GALLERY``) into ``docs/img/``.
 
 from __future__ import annotations
 
+import logging
 import shutil
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+log = logging.getLogger("legjax")
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 # (figure, panel letter of the simulated / theoretical density, config, start) per Fig. 4-6
 DENSITIES = {
@@ -118,6 +120,7 @@ def _fig3(out: Path, quick: bool) -> list[Path]:
 
 
 def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Path:
+    from legjax.cube.store import StoreError
     from legjax.plot import chart as chart_plot
     from legjax.theory import chart
 
@@ -128,7 +131,12 @@ def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Pat
     # finished rows are kept in a hidden row store of this config until the whole run is
     # done (``reproduce``), so an interrupted run (the full M3 chart takes hours) reads every
     # chart it finished and resumes the one it was in
-    store = chart.chart_store(out / f".chart-{cfg.hash()[:16]}.nc", cfg)
+    path = out / f".chart-{cfg.hash()[:16]}.nc"
+    try:
+        store = chart.chart_store(path, cfg)
+    except StoreError as e:  # rows of another legjax build: this run's own cache, redone
+        log.warning("%s; computing the chart again", e)
+        store = chart.chart_store(path, cfg, overwrite=True)
     charts[mechanism] = ds = chart.run_chart(cfg, store=store)
     return Path(chart_plot.plot_chart(ds, out / f"fig{mechanism + 3}_A.png"))
 

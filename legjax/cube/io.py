@@ -193,7 +193,7 @@ def _attrs(cfg, extra_attrs) -> dict:
     """Provenance: the resolved config and its hash, method, numerics, versions, device."""
     import jax
 
-    from legjax._version import __version__
+    from legjax._version import __version__, build_id
 
     net = cfg.network
     attrs = {"network": cfg.preset}
@@ -213,7 +213,8 @@ def _attrs(cfg, extra_attrs) -> dict:
         "method": cfg.method, "dt": cfg.dt, "transient": cfg.transient, "window": cfg.window,
         "bin_width": cfg.bin_width, "dtype": cfg.dtype,
         "time_units": "config units (v_p = 1 by default, so v_r = -vbar)",
-        "legjax_version": __version__, "jax_version": jax.__version__,
+        "legjax_version": __version__, "legjax_build": build_id(),
+        "jax_version": jax.__version__,
         "jaxlib_version": getattr(jax.lib, "__version__", jax.__version__),
         "numpy_version": np.__version__, "xarray_version": xr.__version__,
         "python_version": platform.python_version(), "platform": platform.platform(terse=True),

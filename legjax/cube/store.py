@@ -43,6 +43,20 @@ class StoreError(ConfigError):
     """A sweep directory that does not belong to this config (reported like a config error)."""
 
 
+def check_build(meta, where) -> None:
+    """Refuse to resume a store whose finished chunks another build of legjax computed
+    (``_version.build_id``, recorded in ``meta`` as ``legjax_build``; a store from before
+    builds were recorded has none): one result file must not mix two versions' numbers."""
+    from legjax._version import build_id
+
+    theirs = meta.get("legjax_build")
+    if theirs != build_id():
+        made = f"build {theirs}" if theirs else "a build that did not record itself"
+        raise StoreError(f"{where} holds chunks computed by another legjax ({made}; this is "
+                         f"build {build_id()}): rerun with --overwrite to compute them again, "
+                         "or resume with the legjax that wrote them")  # fmt: skip
+
+
 class LockedError(ConfigError):
     """Another process is writing the same output (reported like a config error)."""
 
@@ -153,15 +167,19 @@ class SweepStore:
                     f"this config {self.hash[:12]}); rerun with --overwrite to discard them, or "
                     "write to another -o"
                 )
+            check_build(m, self.dir)
             self.chunk_size = int(m["chunk_size"])
             self.resumed_from = chunk_size if chunk_size != self.chunk_size else None
         else:
             self.chunk_size, self.resumed_from = int(chunk_size), None
         self.n_runs = n_runs
         self.n_chunks = -(-n_runs // self.chunk_size)
+        from legjax._version import __version__, build_id
+
         self._meta = {"format": FORMAT, "config_hash": self.hash, "config": cfg.toml(),
                       "n_runs": n_runs, "chunk_size": self.chunk_size,
-                      "n_chunks": self.n_chunks}  # fmt: skip
+                      "n_chunks": self.n_chunks, "legjax_version": __version__,
+                      "legjax_build": build_id()}  # fmt: skip
         self._done = self._scan()
         self.done_before = sorted(self._done)
 

@@ -191,7 +191,7 @@ class ZarrSweepStore:
     """
 
     def __init__(self, out, cfg, n_runs: int, chunk_size: int, *, overwrite=False):
-        from legjax.cube.store import StoreError
+        from legjax.cube.store import StoreError, check_build
 
         require_zarr()
         self.path = self.dir = Path(out)
@@ -212,6 +212,7 @@ class ZarrSweepStore:
                         f"this config {self.hash[:12]}); rerun with --overwrite to discard "
                         "it, or write to another -o"
                     )
+                check_build(ds.attrs, self.path)
                 self.chunk_size = int(mask.attrs["chunk_size"])
                 self._done = set(np.flatnonzero(mask.values).tolist())
             if self.chunk_size != chunk_size:

@@ -377,12 +377,13 @@ def run_chart(cfg: ChartConfig, progress: Callable[[int, int], None] | None = No
                 {"long_name": f"alpha_{cfg.mechanism}"}),
                 "start": ("start", np.array(STARTS, dtype=object))},
     )  # fmt: skip
-    from legjax._version import __version__
+    from legjax._version import __version__, build_id
 
     ds.attrs.update({
         "title": f"legjax parameter chart of M{cfg.mechanism}",
         "kind": "chart", "mechanism": cfg.mechanism, "config": cfg.toml(), "nx": cfg.nx,
         "n_max": cfg.n_max, "band": cfg.band, "legjax_version": __version__,
+        "legjax_build": build_id(),
         "created": t0.isoformat(timespec="seconds"), "workers": workers,
         "wall_time_s": round((datetime.datetime.now(datetime.UTC) - t0).total_seconds(), 3),
         **{k: float(v) for k, v in cfg.geom.items()},
@@ -402,17 +403,15 @@ def chart_store(out, cfg: ChartConfig, *, overwrite: bool = False):
 
 @dataclass(frozen=True)
 class _RowKey:
-    """A row store's key: the chart config, the row fields and the legjax version (rows of
-    another build are not mixed into a chart)."""
+    """A row store's key: the chart config and the row fields (the store itself refuses the
+    rows of another legjax build: ``store.check_build``)."""
 
     cfg: ChartConfig
 
     def hash(self) -> str:
         import hashlib
 
-        from legjax._version import __version__
-
-        text = f"{self.cfg.hash()} rows {','.join(ROW_FIELDS)} legjax {__version__}"
+        text = f"{self.cfg.hash()} rows {','.join(ROW_FIELDS)}"
         return hashlib.sha256(text.encode()).hexdigest()
 
     def toml(self) -> str:

@@ -174,3 +174,65 @@ def test_same_config_same_cube_and_provenance():
                 "device_count", "executor", "created"):  # fmt: skip
         assert key in a.attrs, key
     assert a.attrs["seed"] == -1 and a.attrs["executor"] == "local"
+
+
+def _build(monkeypatch, name: str) -> None:
+    from legjax import _version
+
+    monkeypatch.setattr(_version, "build_id", lambda: name)
+
+
+def test_chunks_of_another_legjax_build_are_refused_unless_overwrite(tmp_path, monkeypatch,
+                                                                     capsys):  # fmt: skip
+    """Bug caught: a sweep interrupted under one version of the code and resumed under another
+    mixed both versions' chunks into one cube, which names one ``legjax_version`` (that stays
+    0.1.0 across changes). Chunks written under build "aaaa" are refused under "bbbb" in one
+    line naming both and --overwrite, as is a store that recorded no build; --overwrite
+    computes them again; the same build resumes (tests above)."""
+    cfg = config.from_dict(__import__("tomllib").loads(SMALL))
+    out, p = tmp_path / "cube.nc", _write(tmp_path, SMALL)
+    _build(monkeypatch, "aaaa")
+    store.SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size).write(0, {"phase": np.zeros(10)})
+    assert store.SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size).done() == {0}
+    _build(monkeypatch, "bbbb")
+    capsys.readouterr()
+    assert cli.main(["sweep", str(p), "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "(build aaaa; this is build bbbb)" in err, err
+    assert "--overwrite" in err
+    manifest = store.parts_dir(out) / "manifest.json"
+    meta = json.loads(manifest.read_text())
+    del meta["legjax_build"]  # a store written before builds were recorded
+    manifest.write_text(json.dumps(meta))
+    with pytest.raises(store.StoreError, match="a build that did not record itself"):
+        store.SweepStore(out, cfg, cfg.n_runs, cfg.chunk_size)
+    assert cli.main(["sweep", str(p), "-o", str(out), "-q", "--overwrite"]) == 0
+    assert legjax.open_cube(out).attrs["legjax_build"] == "bbbb"
+
+
+def test_build_id_follows_the_package_sources(tmp_path):
+    """``build_id`` hashes every .py file of the package it sits in: a copy of the package
+    module in another folder changes its id when a source byte changes or a file is added,
+    and keeps it otherwise (the reference: the same function on edited copies)."""
+    import importlib.util
+    import shutil
+
+    from legjax import _version
+
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    shutil.copy(_version.__file__, pkg / "_version.py")
+    (pkg / "sub" / "a.py").write_text("x = 1\n")
+
+    def build() -> str:
+        spec = importlib.util.spec_from_file_location("v_copy", pkg / "_version.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)  # a fresh module: a fresh cache
+        return mod.build_id()
+
+    first = build()
+    assert build() == first and len(first) == 16
+    (pkg / "sub" / "a.py").write_text("x = 2\n")
+    second = build()
+    (pkg / "b.py").write_text("")
+    assert len({first, second, build()}) == 3

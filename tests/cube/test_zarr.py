@@ -256,3 +256,19 @@ def test_kill_after_the_first_chunk_then_rerun_equals_a_one_shot_run(tmp_path, c
     assert whole["done"].values.all() and whole.attrs["resumed_chunks"] == len(done)
     assert len(whole.attrs["history"].splitlines()) == 2  # the killed run's and the rerun's
     assert sorted(p.name for p in tmp_path.iterdir()) == ["q.toml", "q.zarr"]
+
+
+def test_a_zarr_store_of_another_legjax_build_is_refused(tmp_path, monkeypatch):
+    """The zarr store (the cube itself, its attributes recording the build) refuses to resume
+    under another build, as the NetCDF chunk store does (tests/cube/test_store.py)."""
+    from legjax import _version
+    from legjax.cube.store import StoreError
+
+    cfg = config.from_dict(__import__("tomllib").loads(pair_sweep_toml()))
+    out = tmp_path / "s.zarr"
+    monkeypatch.setattr(_version, "build_id", lambda: "aaaa")
+    zarrstore.ZarrSweepStore(out, cfg, cfg.n_runs, cfg.chunk_size).create()
+    assert zarrstore.ZarrSweepStore(out, cfg, cfg.n_runs, cfg.chunk_size).done() == set()
+    monkeypatch.setattr(_version, "build_id", lambda: "bbbb")
+    with pytest.raises(StoreError, match=r"another legjax \(build aaaa; this is build bbbb\)"):
+        zarrstore.ZarrSweepStore(out, cfg, cfg.n_runs, cfg.chunk_size)

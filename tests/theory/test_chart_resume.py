@@ -128,6 +128,25 @@ def test_reproduce_keeps_a_finished_chart_until_the_run_is_done(tmp_path, monkey
     assert calls == []
 
 
+def test_reproduce_recomputes_a_chart_whose_rows_another_build_wrote(tmp_path, monkeypatch,
+                                                                     caplog):  # fmt: skip
+    """Reproduce's hidden row stores are its own cache: rows of another legjax build (refused
+    by the store, ``store.check_build``) are discarded with a warning and the chart is
+    computed again, every cell (bug caught: the rerun failing with advice to pass an
+    --overwrite that reproduce does not have, or reusing the old build's rows)."""
+    from legjax import _version, reproduce
+
+    sets = ["chart.vbar.num=2", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
+            "chart.workers=1"]  # fmt: skip
+    monkeypatch.setattr(reproduce, "QUICK_CHART", sets)
+    monkeypatch.setattr(_version, "build_id", lambda: "aaaa")
+    reproduce._chart(tmp_path, True, 1, {})
+    monkeypatch.setattr(_version, "build_id", lambda: "bbbb")
+    calls = _count_cells(monkeypatch)
+    reproduce._chart(tmp_path, True, 1, {})
+    assert len(calls) == 4 and "computing the chart again" in caplog.text
+
+
 def test_a_failing_cell_is_named_and_the_rows_before_it_are_kept(tmp_path, monkeypatch):
     """Bug caught: a cell that raises (an OverflowError crashed the M3 chart at (0.8, 2.5))
     surfaced as a bare traceback with no cell in it, so that neither the user nor a bug

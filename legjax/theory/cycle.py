@@ -26,6 +26,8 @@ from typing import NamedTuple
 
 _U = 2.0**-53  # unit roundoff of float64 (round to nearest)
 _SAFETY = 4.0  # a comparison is decided only when the gap exceeds this many error bounds
+_TINY = 2.0**-1022  # the smallest normal float64
+_SUBNORMAL = 2.0**-1074  # the smallest subnormal (math.ulp(0.0))
 
 
 class Undecided(ArithmeticError):
@@ -186,7 +188,12 @@ def _fl(q: Fraction) -> Fl:
 
     Beyond the float range (|q| > the largest float: the root of a nearly flat form, M3 at
     alpha3 = 2.5) it is the infinity of its sign with bound 0, which compares with every
-    finite float as q does (Python's division raises there instead of rounding)."""
+    finite float as q does (Python's division raises there instead of rounding).
+
+    Below the normal range the quotients round to multiples of the smallest subnormal,
+    absolute errors up to half of one that no relative factor covers (q = 2**-1080 rounded
+    to 0.0 with bound 0.0: an exact zero): an inexact rounding whose bound is subnormal gets
+    one smallest subnormal added."""
     if type(q) is float:
         return Fl(q, 0.0)
     n, d = q.numerator, q.denominator
@@ -195,7 +202,11 @@ def _fl(q: Fraction) -> Fl:
     except OverflowError:
         return Fl(math.inf if n > 0 else -math.inf, 0.0)
     a, b = v.as_integer_ratio()
-    return Fl(v, abs(a * d - n * b) / (b * d) * (1 + 4 * _U))
+    err = abs(a * d - n * b)
+    e = err / (b * d) * (1 + 4 * _U)
+    if e < _TINY and err:
+        e += _SUBNORMAL
+    return Fl(v, e)
 
 
 def _sign_at(h, x: Fraction) -> int:

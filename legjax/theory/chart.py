@@ -300,8 +300,10 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
             try:
                 for f in cf.as_completed(futures):
                     finish(futures[f], f.result())
-            except ChartCellError:
-                # report now, not after every queued row has run (their results unkept)
+            except BaseException:
+                # report now, not after every queued row has run (their results unkept): a
+                # failed cell, a Ctrl-C or kill -INT of this process alone (the workers run
+                # on), a row that cannot be stored; the ``with`` then waits for running rows
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return rows

@@ -5,12 +5,14 @@ The guarded cycle (``cycle._one_cycle_fl``), the guarded oracle's float test
 (``Oracle._float_decide``) and the fused kernels (``_asub``, ``_at``, ``_amap``) write out
 ``Fl``'s operators on floats; the rational replay (``cycle._one_cycle_q``) keeps unreduced
 integers; ``_Chain.state`` takes runs of one path as a power of its map; ``_Shadow`` serves
-forms from the sides its replays kept; ``chart._grid`` and ``_exact_breakpoints`` look the
-starts up once. The reference for each is the code it replaces, still in the tree: the
+forms from the sides its replays kept; ``Asymptotic.iterations`` / ``phi_star`` (gathered by
+piece index, one lookup for both in the chart) and ``_exact_breakpoints`` look the starts up
+once. The reference for each is the code it replaces, still in the tree: the
 ``Fl`` / ``Fraction`` operators and the generic ``one_cycle`` loop (reached by making the
 fast paths' dispatch fail), composition cycle by cycle, fresh replays, and the per-piece
-loops of ``Asymptotic``. Values *and* error bounds must be equal (a bound one ulp looser
-could move a decision to the exact fallback; a tighter one is a dropped term)."""
+loops ``Asymptotic`` had (``PiecewiseMap._field``). Values *and* error bounds must be equal
+(a bound one ulp looser could move a decision to the exact fallback; a tighter one is a
+dropped term)."""
 
 import math
 from fractions import Fraction as F
@@ -205,10 +207,27 @@ def test_forms_from_kept_sides_equal_fresh_replays():
             assert kept.form(y, prot, signs[:i]) == h
 
 
+def _l_of(p, v):
+    return p.l if p.status == "finite" else -1
+
+
+def _phase_of(am):
+    """The per-piece phase of ``Asymptotic.phi_star`` before 5c9741d."""
+    T1 = float(am.geometry.T1)
+
+    def get(p, v):
+        if not p.phase_defined:
+            return np.nan
+        return np.mod((float(p.onset_time.a) + float(p.onset_time.b) * v) / T1, 1.0)
+
+    return get
+
+
 @pytest.mark.parametrize(("mech", "v", "a", "n_max"), [(1, 0.62, -1.3, 60), (3, 0.9, 0.5, 120)])
 def test_grid_fields_equal_the_per_piece_loops(mech, v, a, n_max):
-    """``chart._grid`` (one lookup of every start's piece) gives ``Asymptotic.iterations``
-    and ``phi_star`` (a loop over the pieces) exactly, NaN where phi* is undefined; and
+    """The chart's fields (``Asymptotic.iterations`` / ``phi_star`` gathered at one lookup
+    of every start's piece, ``PiecewiseMap.gather``) equal the per-piece loops they replaced
+    (``PiecewiseMap._field``, written out here) exactly, NaN where phi* is undefined; and
     ``_exact_breakpoints``'s test of the two starts around a breakpoint replaces the
     breakpoints the test of all starts replaces. Catches an off-by-one piece index (the -1
     fill), a phase taken from a piece where it is undefined, and a near start missed."""
@@ -216,9 +235,10 @@ def test_grid_fields_equal_the_per_piece_loops(mech, v, a, n_max):
     for start in ("retraction", "protraction"):
         a_ = theory.asymptotic(mech, Fl(v), Fl(a), start, n_max=n_max,
                                **{k: Fl(u) for k, u in GEOM.items()})  # fmt: skip
-        it, phi = chart._grid(a_, x)
-        np.testing.assert_array_equal(it, a_.iterations(x))
-        np.testing.assert_array_equal(phi, a_.phi_star(x))
+        idx = a_.index(x)
+        it, phi = a_.iterations(x, idx), a_.phi_star(x, idx)
+        np.testing.assert_array_equal(it, a_._field(x, _l_of, -1))
+        np.testing.assert_array_equal(phi, a_._field(x, _phase_of(a_), np.nan))
     # a breakpoint within its bound of a start, one just outside it, and one far away
     root = F(x[700]) + F(1, 2**60)
     form = (1, 0.0, 1.0, lambda: Aff(-root, F(1)), ())

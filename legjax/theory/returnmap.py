@@ -707,8 +707,9 @@ class PiecewiseMap:
 
     def gather(self, idx: np.ndarray, values, fill) -> np.ndarray:
         """Per-piece ``values`` ((pieces,), one per piece) at piece indices ``idx`` (``index``:
-        any shape, -1 outside the domain, which gets ``fill``)."""
-        return np.array([*values, fill])[idx]
+        any shape, -1 outside the domain, which gets ``fill``): an array of idx's shape, 0-d
+        included (as ``_field`` gives)."""
+        return np.asarray(np.array([*values, fill])[idx])
 
     def _field(self, x, get: Callable[[Piece, np.ndarray], np.ndarray], fill):
         x = np.asarray(x, float)
@@ -850,6 +851,7 @@ class Asymptotic(PiecewiseMap):
         t = [p.onset_time if p.phase_defined else Aff(0.0, 0.0) for p in self.pieces]
         ta = self.gather(idx, [float(f.a) for f in t], 0.0)
         tb = self.gather(idx, [float(f.b) for f in t], 0.0)
+        x = np.where(idx < 0, 0.0, x)  # outside the domain: no 0 * inf (a NaN, and a warning)
         phi = np.mod((ta + tb * x) / float(self.geometry.T1), 1.0)
         return np.where(self.gather(idx, ok, False), phi, np.nan)
 

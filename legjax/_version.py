@@ -18,6 +18,10 @@ def build_id() -> str:
     root = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
+        try:
+            data = path.read_bytes()
+        except OSError:  # no source: an editor's lock link (.#cli.py), a file just deleted
+            continue
         h.update(path.relative_to(root).as_posix().encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
+        h.update(data + b"\0")
     return h.hexdigest()[:16]

@@ -58,11 +58,12 @@ CHAIN = [
     {"mechanism": 3, "from": "middle", "to": "hind", "alpha": 0.5},
 ]
 
-# a 2 x 2 M1 chart that takes well under a second (the output-safety and zarr tests)
 # reproduce's quick charts for tests of its panels (not of the charts' cells): 6 x 6 cells in
-# this process (a chart on a worker pool: tests/test_safety.py)
+# this process (a chart on a worker pool: tests/test_safety.py, tests/theory/
+# test_chart_resume.py; reproduce's own quick sets: tests/test_reproduce_quick_sets.py)
 TINY_QUICK_CHART = ["chart.vbar.num=6", "chart.alpha.num=6", "chart.nx=201", "chart.n_max=20",
                     "chart.workers=1"]  # fmt: skip
+# a 2 x 2 M1 chart that takes well under a second (the output-safety and zarr tests)
 TINY_CHART = """
 [chart]
 mechanism = 1

@@ -54,6 +54,28 @@ def _run_task(fn, part: tuple, n: int, size: int) -> dict[str, np.ndarray]:
     return simulate.run_chunk(fn, part, 0, n, -(-size // ndev) * ndev)
 
 
+def _worker_build() -> str:
+    """The legjax build (``_version.build_id``) of the process this runs in: a worker's own."""
+    from legjax._version import build_id
+
+    return build_id()
+
+
+def _check_workers(client) -> None:
+    """Refuse (``ConfigError``, one line) a cluster whose workers run another legjax build
+    than this client: the cube and the chunk store record the client's build, so the numbers
+    must be its code's (workers that join later are not asked)."""
+    from legjax._version import build_id
+
+    mine = build_id()
+    other = {w: b for w, b in client.run(_worker_build).items() if b != mine}
+    if other:
+        names = ", ".join(sorted(other)[:3]) + (" ..." if len(other) > 3 else "")
+        raise ConfigError(f"Dask workers {names} run another legjax (build "
+                          f"{sorted(set(other.values()))[0]}; this client is build {mine}): "
+                          "install the client's legjax on the workers")  # fmt: skip
+
+
 def _local_cluster_env() -> dict[str, str]:
     """Environment of the worker processes of a LocalCluster legjax starts (its own processes,
     so they may be configured): one XLA host device per core, as the ``legjax`` command has
@@ -141,6 +163,7 @@ class DaskExecutor:
             dask.config.set({"distributed.admin.large-graph-warning-threshold": "2GiB"}),
         ):
             try:
+                _check_workers(client)
                 done = distributed.as_completed(loop=client.loop)
                 submit_more(client, done)
                 for fut in done:

@@ -187,3 +187,23 @@ def test_missing_distributed_is_a_config_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
     with pytest.raises(legjax.ConfigError, match=r'pip install "dask\[distributed\]"'):
         cluster.DaskExecutor()
+
+
+def test_workers_of_another_legjax_build_are_refused(client, monkeypatch):
+    """Bug caught: a cluster whose workers run other legjax code than the client (another
+    install on the cluster's machines) computed the chunks while the store and the cube
+    recorded the client's build, so a resumed store could mix two codes' chunks unnoticed.
+    The client pretends to be build "aaaa"; the workers (their own processes) compute their
+    true build: refused in one line before any task, and the same builds run (tests above)."""
+    from legjax import _version
+
+    monkeypatch.setattr(_version, "build_id", lambda: "aaaa")
+    finished = []
+    with pytest.raises(legjax.ConfigError, match=r"another legjax \(build [0-9a-f]{16}; this "
+                       r"client is build aaaa\)") as e:  # fmt: skip
+        cluster.DaskExecutor(client=client).map(
+            IDENTITY, (np.arange(8.0),), [(0, 4), (4, 8)], range(2), 4,
+            lambda k, r: finished.append(k),
+        )  # fmt: skip
+    assert finished == [] and "\n" not in str(e.value)
+    assert _chunk_tasks(client) == []

@@ -626,6 +626,20 @@ def _check_disk(cfg, out: Path, store) -> None:
         )
 
 
+def _other_build(out: Path) -> bool:
+    """The zarr store ``out`` was started by another legjax build (``store.check_build``
+    would refuse to resume it); read only, as a dry run must."""
+    from legjax.cube import zarrstore
+    from legjax.cube.store import StoreError, check_build
+
+    with zarrstore.open_zarr(out) as ds:
+        try:
+            check_build(ds.attrs, out)
+        except StoreError:
+            return True
+    return False
+
+
 def _dry_run(cfg, out: Path) -> int:
     """``legjax sweep --dry-run``: the plan, disk and memory estimates; nothing written."""
     from legjax.cube import zarrstore
@@ -653,7 +667,10 @@ def _dry_run(cfg, out: Path) -> int:
               "logs its own estimate after its first chunk)")  # fmt: skip
     if out.exists():
         same = _identity(out) == ("sweep", cfg.method, cfg.hash())
-        if same and zarr and zarrstore.is_partial(out):
+        if same and zarr and zarrstore.is_partial(out) and _other_build(out):
+            print(f"output: {out} holds this sweep part way, from another legjax build: the "
+                  "sweep would be refused without --overwrite")  # fmt: skip
+        elif same and zarr and zarrstore.is_partial(out):
             print(f"output: {out} holds this sweep part way: the sweep would resume it")
         elif same:
             print(f"output: {out} holds this sweep already: it is up to date")

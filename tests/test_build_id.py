@@ -28,3 +28,22 @@ def test_an_editor_lock_link_neither_crashes_nor_moves_the_build(tmp_path):
     before = _build(pkg)
     os.symlink("user@host.1234:1700000000", pkg / "sub" / ".#a.py")
     assert _build(pkg) == before
+
+
+def test_presentation_layers_do_not_move_the_build(tmp_path):
+    """An edit of a figure or of the CLI changes no number (the layers contract keeps plot,
+    reproduce and cli out of every computing layer), so it must not make a resumed sweep
+    refuse its chunks or reproduce recompute hours of M3 chart; an edit of a computing
+    layer must move the build (bug caught: either direction)."""
+    pkg = tmp_path / "pkg"
+    for d in ("plot", "theory"):
+        (pkg / d).mkdir(parents=True)
+    shutil.copy(_version.__file__, pkg / "_version.py")
+    for name in ("plot/a.py", "theory/b.py", "cli.py", "reproduce.py"):
+        (pkg / name).write_text("x = 1\n")
+    before = _build(pkg)
+    for name in ("plot/a.py", "cli.py", "reproduce.py"):
+        (pkg / name).write_text("x = 2\n")
+    assert _build(pkg) == before
+    (pkg / "theory" / "b.py").write_text("x = 2\n")
+    assert _build(pkg) != before

@@ -281,10 +281,15 @@ def _config(args):
 
 def _bar(args, total: int, unit: str, desc: str):
     """(bar, progress): a tqdm bar on stderr and the ``progress(done, total)`` callback the
-    engines call; both None with -q or when stderr is not a terminal (a log file or a pipe
-    would collect every redraw)."""
-    if args.quiet or not sys.stderr.isatty():
+    engines call; both None with -q. When stderr is not a terminal (a log file or a pipe
+    would collect every redraw) there is no bar and ``progress`` logs one line at most every
+    ``progress.EVERY_S`` seconds (``legjax.progress.throttled``)."""
+    if args.quiet:
         return None, None
+    if not sys.stderr.isatty():
+        from legjax import progress
+
+        return None, progress.throttled(unit, desc)
     from tqdm import tqdm
 
     bar = tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, smoothing=0)

@@ -120,6 +120,7 @@ def _fig3(out: Path, quick: bool) -> list[Path]:
 
 
 def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Path:
+    from legjax import progress
     from legjax.cube.store import StoreError
     from legjax.plot import chart as chart_plot
     from legjax.theory import chart
@@ -137,7 +138,8 @@ def _chart(out: Path, quick: bool, mechanism: int, charts: dict, sets=()) -> Pat
     except StoreError as e:  # rows of another legjax build: this run's own cache, redone
         log.warning("%s; computing the chart again", e)
         store = chart.chart_store(path, cfg, overwrite=True)
-    charts[mechanism] = ds = chart.run_chart(cfg, store=store)
+    rows = progress.throttled("row", f"Fig. {mechanism + 3}A (the M{mechanism} chart)")
+    charts[mechanism] = ds = chart.run_chart(cfg, store=store, progress=rows)
     return Path(chart_plot.plot_chart(ds, out / f"fig{mechanism + 3}_A.png"))
 
 

@@ -3,6 +3,8 @@
 -q / -v on every verb, no progress bar off a terminal, a quiet broken pipe, fig3's sign
 warning and the Euler resolution rule for dt."""
 
+import io
+import logging
 import os
 import re
 import subprocess
@@ -14,7 +16,7 @@ import pytest
 import xarray as xr
 
 import legjax
-from legjax import cli, config
+from legjax import cli, config, progress
 from legjax._version import __version__
 
 ROOT = Path(__file__).parent.parent
@@ -167,6 +169,33 @@ def test_logging_levels_and_no_bar_off_a_terminal(tmp_path, capsys, monkeypatch)
     bar, progress = cli._bar(args, 10, "run", "sweep")
     assert bar is not None and progress is not None
     bar.close()
+    args.quiet = 1
+    assert cli._bar(args, 10, "run", "sweep") == (None, None)
+
+
+def test_progress_without_a_terminal_is_a_log_line_a_minute(monkeypatch, caplog):
+    """A long chart or sweep whose stderr is a batch job's log (no terminal) showed no
+    progress at all for hours. Now ``progress`` logs at most one line per minute with the
+    time left at the rate so far; expected values by hand: 5 of 20 rows after 61 s leave 15
+    rows, 3 x 61 s = 183 s = "3 min"; none before a minute, none at the end."""
+    clock = [100.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(sys, "stderr", io.StringIO())  # no terminal
+    args = cli._parser().parse_args(["info", "x.nc"])
+    bar, report = cli._bar(args, 20, "row", "chart")
+    assert bar is None
+    caplog.set_level(logging.INFO, logger="legjax")
+    clock[0] += 30.0
+    report(2, 20)
+    assert caplog.messages == []
+    clock[0] += 31.0
+    report(5, 20)
+    assert caplog.messages == ["chart: 5/20 rows (25%), 61 s elapsed, about 3 min left"]
+    clock[0] += 10.0
+    report(6, 20)  # within the minute since the last line
+    clock[0] += 100.0
+    report(20, 20)  # the command reports its end itself
+    assert len(caplog.messages) == 1
     args.quiet = 1
     assert cli._bar(args, 10, "run", "sweep") == (None, None)
 

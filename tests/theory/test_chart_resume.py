@@ -180,3 +180,19 @@ def test_rows_from_a_pool_of_workers_equal_those_computed_here(tmp_path):
     pooled = chart.run_chart(cfg, store=chart.chart_store(out, cfg))
     _same(here, pooled)
     assert pooled.attrs["workers"] == 2 and chart.chart_store(out, cfg).done() == {0, 1, 2}
+
+
+def test_reproduce_logs_the_rows_of_a_long_chart(tmp_path, monkeypatch, caplog):
+    """The full M3 chart runs for over an hour inside one figure of ``legjax reproduce``,
+    whose bar counts figures: the chart's rows are logged (``progress.throttled``, at most a
+    line a minute; here every call, EVERY_S = 0). Bug caught: no sign of life for hours."""
+    from legjax import progress, reproduce
+
+    sets = ["chart.vbar.num=3", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
+            "chart.workers=1"]  # fmt: skip
+    monkeypatch.setattr(reproduce, "QUICK_CHART", sets)
+    monkeypatch.setattr(progress, "EVERY_S", 0.0)
+    caplog.set_level("INFO", logger="legjax")
+    reproduce._chart(tmp_path, True, 1, {})
+    lines = [m for m in caplog.messages if m.startswith("Fig. 4A (the M1 chart): ")]
+    assert [m.split(": ")[1].split(" (")[0] for m in lines] == ["1/3 rows", "2/3 rows"]

@@ -201,6 +201,42 @@ def _exact_breakpoints(pm, x: np.ndarray):
     return type(pm)(tuple(pieces), pm.geometry, pm.start, pm.n)
 
 
+# A band test whose phase lies this close to a band edge is redone on the exact coefficients
+# (guarded ones are within about 1e-15 of them; far above that, nothing can flip)
+_EDGE = 1e-9
+
+
+def _band_distance(phi: np.ndarray, target: float) -> np.ndarray:
+    """|phi - target| around the circle (cycles), as the exact computation rounds it."""
+    return np.abs(np.mod(phi - target + 0.5, 1.0) - 0.5)
+
+
+def _in_band(a, x: np.ndarray, idx: np.ndarray, phi: np.ndarray, target: float,
+             band: float) -> np.ndarray:  # fmt: skip
+    """(x.shape) bool: phi* within ``band`` of ``target`` (the compression field).
+
+    The exact computation rounds each piece's exact onset-time coefficients and T1 to floats
+    and decides in floats; guarded coefficients can be an ulp off those roundings, which
+    flips the test for a start whose phase sits on a band edge (M2 at (3, 1e-6): phi* = 0.7
+    against 0.75 +- 0.05 in rationals). Starts within ``_EDGE`` of an edge, on pieces with
+    inexact guarded coefficients, get the phase of the rounded exact ones."""
+    dist = _band_distance(phi, target)
+    near = np.abs(dist - band) <= _EDGE
+    if type(a.geometry.vbar) is Fl and near.any():
+        g = a.geometry
+        exact = {f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "vp")}
+        T1 = float(dataclasses.replace(g, **exact).T1)
+        for k in np.unique(idx[near]):
+            p = a.pieces[k]
+            if k < 0 or not p.phase_defined or p.exact is None:
+                continue
+            t = p.exact()[2]
+            sel = near & (idx == k)
+            phi_k = np.mod((float(t.a) + float(t.b) * x[sel]) / T1, 1.0)
+            dist[sel] = _band_distance(phi_k, target)
+    return dist <= band
+
+
 def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
     """``classify`` in the arithmetic of its inputs (float, Fraction or Fl)."""
     from legjax import theory
@@ -225,7 +261,7 @@ def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, A
             status = max(status, STATUS.index(s))
             if p.status == "periodic":
                 period = max(period, int(p.l))
-        comp.append(np.abs(np.mod(phi - target + 0.5, 1.0) - 0.5) <= band)
+        comp.append(_in_band(a, x, idx, phi, target, band))
     return {
         "signature": " || ".join(sig),
         "pieces_first": np.array(first),

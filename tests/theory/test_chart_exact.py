@@ -192,3 +192,19 @@ def test_m3_chart_cell_at_alpha3_2_5_is_the_exact_cell():
     assert not got["exact_fallback"]
     for f in (*FIELDS, "compression"):
         assert np.array_equal(np.asarray(got[f]), np.asarray(want[f])), f
+
+
+def test_compression_on_a_band_edge_is_the_exact_cells():
+    """M2 at (vbar, alpha2) = (3, 1e-6), nx = 201: the protraction start x = -0.2 (as the
+    float linspace has it) has phi* = (5/3 - x)/(8/3) = 0.7 in rationals, on the edge of the
+    band 0.75 +- 0.05. The guarded onset intercept was 1.6666666666666665, an ulp below the
+    rounding of the exact 5/3 that the exact computation uses, so the float chart counted
+    23 starts in the band and the exact one 24 (compression 0.0578 vs 0.0603). Reference:
+    ``classify`` in rationals on the same float inputs."""
+    kw = dict(KW, nx=201)
+    got = chart.classify(2, 3.0, 1e-6, **kw)
+    exact_geom = {k: F(kw.pop(k)) for k in ("iaep", "ipep", "c", "vp")}
+    want = chart.classify(2, F(3.0), F(1e-6), **kw, **exact_geom)
+    assert got["compression"] == want["compression"] == 24 / 398
+    for f in FIELDS:
+        assert np.array_equal(np.asarray(got[f]), np.asarray(want[f])), f

@@ -37,6 +37,7 @@ import numpy as np
 from legjax import config as _config
 from legjax.config import ConfigError
 from legjax.theory.cycle import _SAFETY, Fl, Undecided, _root
+from legjax.theory.returnmap import onset_phase
 
 log = logging.getLogger("legjax")
 
@@ -223,16 +224,14 @@ def _in_band(a, x: np.ndarray, idx: np.ndarray, phi: np.ndarray, target: float,
     dist = _band_distance(phi, target)
     near = np.abs(dist - band) <= _EDGE
     if type(a.geometry.vbar) is Fl and near.any():
-        g = a.geometry
-        exact = {f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "vp")}
-        T1 = float(dataclasses.replace(g, **exact).T1)
-        for k in np.unique(idx[near]):
+        T1 = float(a.geometry.exact().T1)
+        for k in np.unique(idx[near]):  # a near phase is a number: idx >= 0
             p = a.pieces[k]
-            if k < 0 or not p.phase_defined or p.exact is None:
+            if not p.phase_defined or p.exact is None:
                 continue
             t = p.exact()[2]
             sel = near & (idx == k)
-            phi_k = np.mod((float(t.a) + float(t.b) * x[sel]) / T1, 1.0)
+            phi_k = onset_phase(float(t.a), float(t.b), x[sel], T1)
             dist[sel] = _band_distance(phi_k, target)
     return dist <= band
 

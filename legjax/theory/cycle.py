@@ -379,6 +379,13 @@ class Geometry:
     c: Num = 0.1
     vp: Num = 1.0
 
+    def exact(self) -> Geometry:
+        """This guarded geometry (``Fl`` fields, each an exact float input: bound 0) in
+        rationals: the same values, exactly."""
+        return dataclasses.replace(
+            self, **{f: Fraction(getattr(self, f).v) for f in ("vbar", "iaep", "ipep", "c", "vp")},
+            a=tuple(Fraction(v.v) for v in self.a))  # fmt: skip
+
     @property
     def D(self) -> Num:  # noqa: N802  (the paper's name)
         return abs(self.iaep - self.ipep)

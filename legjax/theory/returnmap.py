@@ -189,9 +189,7 @@ class _Shadow:
 
     def __init__(self, g: Geometry, max_events: int):
         self.spent = [0]  # exact work of the walk's oracles (cycle.EXACT_BUDGET)
-        self.g = dataclasses.replace(
-            g, **{f: Fraction(getattr(g, f).v) for f in ("vbar", "iaep", "ipep", "c", "vp")},
-            a=tuple(Fraction(v.v) for v in g.a))  # fmt: skip
+        self.g = g.exact()
         self.segs, self.max_events, self.maps, self.forms = self.g.segments(), max_events, {}, {}
         self.rounded: dict = {}  # the maps' coefficients as guarded floats
         # (colour, prefix) -> the two sides (f, g) of the comparison after the prefix, kept
@@ -820,6 +818,13 @@ def first_return(mechanism, vbar, alpha, start: str, **kw) -> PiecewiseMap:
     return iterate(mechanism, vbar, alpha, start, 1, **kw)
 
 
+def onset_phase(ta, tb, x, T1: float) -> np.ndarray:
+    """phi* = ((ta + tb x) / T1) mod 1 of a piece whose repeated cycle's first onset is at
+    local time ta + tb x (floats; x: start positions): the float operations every phase of
+    a piece is computed with (``Asymptotic.phi_star``, the chart's band test)."""
+    return np.mod((ta + tb * x) / T1, 1.0)
+
+
 class Asymptotic(PiecewiseMap):
     """Sigma* with a status per start position (``Piece.status``): the image is the state
     after ``l`` cycles (finite), its limit to TOL (limit) or the state after the cycles run
@@ -852,7 +857,7 @@ class Asymptotic(PiecewiseMap):
         ta = self.gather(idx, [float(f.a) for f in t], 0.0)
         tb = self.gather(idx, [float(f.b) for f in t], 0.0)
         x = np.where(idx < 0, 0.0, x)  # outside the domain: no 0 * inf (a NaN, and a warning)
-        phi = np.mod((ta + tb * x) / float(self.geometry.T1), 1.0)
+        phi = onset_phase(ta, tb, x, float(self.geometry.T1))
         return np.where(self.gather(idx, ok, False), phi, np.nan)
 
     def density(self) -> Density:

@@ -167,6 +167,15 @@ def test_m3_float_pep_has_the_exact_pieces(v, a3):
     )
 
 
+def _float_and_exact(mech, v: float, a: float, kw: dict) -> tuple[dict, dict]:
+    """``classify`` of the float cell and, the reference, of its ``Fraction`` values (the
+    geometry keywords of ``kw`` too)."""
+    geom = ("iaep", "ipep", "c", "vp")
+    rest = {k: x for k, x in kw.items() if k not in geom}
+    exact = {k: F(kw[k]) for k in geom}
+    return chart.classify(mech, v, a, **kw), chart.classify(mech, F(v), F(a), **rest, **exact)
+
+
 def test_rational_beyond_the_float_range_rounds_to_an_infinity_that_orders_as_it_does():
     """The root -a/b of a form with an exact b ~ 1e-400 (M3's chatter, alpha3 = 2.5) lies
     beyond the float range; Python's int division raises OverflowError there, which used to
@@ -186,9 +195,7 @@ def test_m3_chart_cell_at_alpha3_2_5_is_the_exact_cell():
     walk in rationals on the same dyadic inputs (``classify`` of ``Fraction`` inputs)."""
     v, a = 0.7999999999999999, 2.5
     kw = dict(KW, n_max=120)
-    got = chart.classify(3, v, a, **kw)
-    exact_geom = {k: F(kw.pop(k)) for k in ("iaep", "ipep", "c", "vp")}
-    want = chart.classify(3, F(v), F(a), **kw, **exact_geom)
+    got, want = _float_and_exact(3, v, a, kw)
     assert not got["exact_fallback"]
     for f in (*FIELDS, "compression"):
         assert np.array_equal(np.asarray(got[f]), np.asarray(want[f])), f
@@ -202,9 +209,7 @@ def test_compression_on_a_band_edge_is_the_exact_cells():
     23 starts in the band and the exact one 24 (compression 0.0578 vs 0.0603). Reference:
     ``classify`` in rationals on the same float inputs."""
     kw = dict(KW, nx=201)
-    got = chart.classify(2, 3.0, 1e-6, **kw)
-    exact_geom = {k: F(kw.pop(k)) for k in ("iaep", "ipep", "c", "vp")}
-    want = chart.classify(2, F(3.0), F(1e-6), **kw, **exact_geom)
+    got, want = _float_and_exact(2, 3.0, 1e-6, kw)
     assert got["compression"] == want["compression"] == 24 / 398
     for f in FIELDS:
         assert np.array_equal(np.asarray(got[f]), np.asarray(want[f])), f

@@ -112,15 +112,19 @@ def test_an_unreadable_row_is_computed_again(tmp_path, monkeypatch):
     _same(again, chart.run_chart(cfg))
 
 
+def _reproduce_sets(rows: int) -> list[str]:
+    """Reproduce's quick chart overrides for a chart of ``rows`` x 2 cells, in-process."""
+    return [f"chart.vbar.num={rows}", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
+            "chart.workers=1"]  # fmt: skip
+
+
 def test_reproduce_keeps_a_finished_chart_until_the_run_is_done(tmp_path, monkeypatch):
     """Bug caught (found in review): reproduce deleting a chart's rows as soon as that chart
     was computed, so a run stopped in a later panel recomputed every chart (hours for the
     full M3 chart). Expected: a second build of the same panel classifies nothing."""
     from legjax import reproduce
 
-    sets = ["chart.vbar.num=2", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
-            "chart.workers=1"]  # fmt: skip
-    monkeypatch.setattr(reproduce, "QUICK_CHART", sets)
+    monkeypatch.setattr(reproduce, "QUICK_CHART", _reproduce_sets(2))
     reproduce._chart(tmp_path, True, 1, {})
     assert len(list(tmp_path.glob(".chart-*.nc.parts"))) == 1
     calls = _count_cells(monkeypatch)
@@ -136,9 +140,7 @@ def test_reproduce_recomputes_a_chart_whose_rows_another_build_wrote(tmp_path, m
     --overwrite that reproduce does not have, or reusing the old build's rows)."""
     from legjax import _version, reproduce
 
-    sets = ["chart.vbar.num=2", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
-            "chart.workers=1"]  # fmt: skip
-    monkeypatch.setattr(reproduce, "QUICK_CHART", sets)
+    monkeypatch.setattr(reproduce, "QUICK_CHART", _reproduce_sets(2))
     monkeypatch.setattr(_version, "build_id", lambda: "aaaa")
     reproduce._chart(tmp_path, True, 1, {})
     monkeypatch.setattr(_version, "build_id", lambda: "bbbb")
@@ -188,9 +190,7 @@ def test_reproduce_logs_the_rows_of_a_long_chart(tmp_path, monkeypatch, caplog):
     line a minute; here every call, EVERY_S = 0). Bug caught: no sign of life for hours."""
     from legjax import progress, reproduce
 
-    sets = ["chart.vbar.num=3", "chart.alpha.num=2", "chart.nx=11", "chart.n_max=10",
-            "chart.workers=1"]  # fmt: skip
-    monkeypatch.setattr(reproduce, "QUICK_CHART", sets)
+    monkeypatch.setattr(reproduce, "QUICK_CHART", _reproduce_sets(3))
     monkeypatch.setattr(progress, "EVERY_S", 0.0)
     caplog.set_level("INFO", logger="legjax")
     reproduce._chart(tmp_path, True, 1, {})

@@ -688,16 +688,16 @@ def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: in
 
     x: L2's position at the sender's onset, affine in x0; prot: its color (True = v_p).
     Returns the state at T1, the onsets and the sequence of pieces hit ("s0" is the IAEP).
-    corners: False leaves ``CycleOut.path`` empty where the cycle is replayed in rationals
-    for a replaying oracle of a short cycle (``orc.short``: ``_one_cycle_q``; its callers
-    read no path).
+    corners: False leaves ``CycleOut.path`` empty on the fast paths, whose callers read no
+    path: a guarded probe (``_one_cycle_fl``) and a cycle replayed in rationals for a
+    replaying oracle of a short cycle (``orc.short``: ``_one_cycle_q``).
 
     Two fast paths compute the same thing: a guarded probe (``_one_cycle_fl``) and a
     rational replay (``_one_cycle_q``); the generic loop below is the reference both copy.
     """
     if type(g.iaep) is Fl:
         if type(orc) is Oracle and orc.guarded and type(x[0]) is Fl and type(x[1]) is Fl:
-            return _one_cycle_fl(g, segs, x, prot, orc, max_events)
+            return _one_cycle_fl(g, segs, x, prot, orc, max_events, corners)
     elif (type(g.iaep) is Fraction and getattr(orc, "short", False) and type(x[0]) is Fraction
           and type(x[1]) is Fraction):  # fmt: skip
         return _one_cycle_q(g, segs, x, prot, orc, max_events, corners)
@@ -757,7 +757,8 @@ def one_cycle(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: in
     return CycleOut(x, prot, tuple(onsets), tuple(labels), tuple(path))
 
 
-def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int):
+def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events: int,
+                  corners: bool = True):  # fmt: skip
     """``one_cycle`` of a guarded probe: the same steps, branches and float operations, with
     ``Fl``'s and ``Aff``'s operators written out on the floats (value, bound) of each form
     (``xa, xae, xb, xbe`` is x = (xa +- xae) + (xb +- xbe) x0) and the oracle asked on those
@@ -1149,9 +1150,11 @@ def _one_cycle_fl(g: Geometry, segs, x: Aff, prot: bool, orc: Oracle, max_events
         if chat:
             xa, xae, xb, xbe, prot = iv, ie, 0.0, 0.0, False
             ta, tae, tb, tbe, si, at_start, moved = tev, tee, 0.0, 0.0, si + 1, True, True
+    if not corners:  # a probe reads no path: its forms were most of a short cycle's cost
+        return CycleOut(_aff4(xa, xae, xb, xbe), prot, tuple(onsets), tuple(labels), ())
     path.append((ta, tae, tb, tbe, xa, xae, xb, xbe))
-    corners = tuple((_aff4(*c[:4]), _aff4(*c[4:])) for c in path)
-    return CycleOut(corners[-1][1], prot, tuple(onsets), tuple(labels), corners)
+    out = tuple((_aff4(*c[:4]), _aff4(*c[4:])) for c in path)
+    return CycleOut(out[-1][1], prot, tuple(onsets), tuple(labels), out)
 
 
 def _aff4(av: float, ae: float, bv: float, be: float) -> Aff:

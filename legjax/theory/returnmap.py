@@ -473,7 +473,7 @@ def _probe(g, segs, x, lo, hi, prot, n, detect, max_events, tie=None, shadow=Non
         n0 = orc.n0 = len(orc.trace)
         if chain is not None:
             orc.exact_form = chain.form(k, states[-1][1])
-        out = one_cycle(g, segs, states[-1][0], states[-1][1], orc, max_events)
+        out = one_cycle(g, segs, states[-1][0], states[-1][1], orc, max_events, corners=False)
         seqs.append(out.labels)
         onsets_hist.append(len(out.onsets))
         times.append(out.onsets[0].t if len(out.onsets) == 1 else None)

@@ -47,16 +47,16 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import re
-import subprocess
 import sys
-import tempfile
 import time
 from fractions import Fraction
 
 import numpy as np
 
 from legjax.theory import chart, cycle, returnmap
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
 
 FIELDS = ("iterations", "pieces_first", "pieces_asymptotic", "signature", "status", "period",
           "multiple_stepping", "compression")  # fmt: skip
@@ -223,29 +223,12 @@ def digest(mech: int, cells, mods=None) -> list:
 
 class _Rev:
     """The legjax package of git revision ``rev`` (``--against``), imported beside this one
-    as ``legjax_rev`` (``git archive`` into a temporary directory, its imports renamed)."""
+    as ``legjax_rev`` (``common.package_at``)."""
 
     def __init__(self, rev: str):
         import importlib
 
-        root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True,
-                              text=True, check=True).stdout.strip()  # fmt: skip
-        self.dir = tempfile.TemporaryDirectory(prefix="bench_chart_")
-        tar = subprocess.run(["git", "-C", root, "archive", rev, "legjax"],
-                             capture_output=True, check=True).stdout  # fmt: skip
-        subprocess.run(["tar", "-x", "-C", self.dir.name], input=tar, check=True)
-        pkg = os.path.join(self.dir.name, "legjax_rev")
-        os.rename(os.path.join(self.dir.name, "legjax"), pkg)
-        for base, _, files in os.walk(pkg):
-            for name in files:
-                if name.endswith(".py"):
-                    path = os.path.join(base, name)
-                    with open(path) as f:
-                        src = f.read()
-                    src = re.sub(r"\b(from|import) legjax\b", r"\1 legjax_rev", src)
-                    with open(path, "w") as f:
-                        f.write(src)
-        sys.path.insert(0, self.dir.name)
+        common.package_at(rev, "legjax_rev")
         mod = {m: importlib.import_module(f"legjax_rev.theory.{m}")
                for m in ("chart", "cycle", "returnmap")}  # fmt: skip
         self.mods = (mod["chart"], mod["returnmap"])

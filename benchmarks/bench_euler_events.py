@@ -27,7 +27,6 @@ Usage::
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -54,23 +53,10 @@ def base_engine(rev: str):
     """``legjax/engine/simulate.py`` and ``model.py`` as of git ``rev``, imported as modules of
     their own (None if git or the revision is missing), so that the engine before this change
     runs in this same process."""
-    import importlib.util
-
-    mods = {}
-    for name in ("model", "simulate"):
-        try:
-            src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:legjax/engine/{name}.py"],
-                                 capture_output=True, text=True, check=True).stdout  # fmt: skip
-        except (OSError, subprocess.CalledProcessError):
-            return None
-        src = src.replace("from legjax.engine.model import", "from euler_base_model import")
-        path = Path(tempfile.mkdtemp()) / f"euler_base_{name}.py"
-        path.write_text(src)
-        spec = importlib.util.spec_from_file_location(f"euler_base_{name}", path)
-        mods[name] = importlib.util.module_from_spec(spec)
-        sys.modules[f"euler_base_{name}"] = mods[name]
-        spec.loader.exec_module(mods[name])
-    return mods["simulate"]
+    if common.module_at(rev, "legjax/engine/model.py", "euler_base_model") is None:
+        return None
+    imports = {"from legjax.engine.model import": "from euler_base_model import"}
+    return common.module_at(rev, "legjax/engine/simulate.py", "euler_base_simulate", imports)
 
 
 def cases(cfg, args):

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -81,21 +80,10 @@ def c_reference(n_runs: int, threads: int) -> tuple[float, str]:
 def base_engine(rev: str):
     """``legjax/engine/exact.py`` as of git ``rev``, imported as a module of its own (None if
     git or the revision is missing), so that the engine before the shortcut is timed in this
-    same process."""
-    import importlib.util
-
-    try:
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:legjax/engine/exact.py"],
-                             capture_output=True, text=True, check=True).stdout  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    tmp = Path(tempfile.mkdtemp()) / "exact_base.py"
-    tmp.write_text(src.replace('"legjax.engine.exact"', '"exact_base"'))
-    spec = importlib.util.spec_from_file_location("exact_base", tmp)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["exact_base"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    same process. Its name is its program-cache key too: the old engine's programs are never
+    served to this one."""
+    names = {'"legjax.engine.exact"': '"exact_base"'}
+    return common.module_at(rev, "legjax/engine/exact.py", "exact_base", names)
 
 
 def child_main(spec: dict) -> None:

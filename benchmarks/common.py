@@ -2,11 +2,15 @@
 argument parsing, timed calls, measurements in a fresh child process (peak memory), host
 notes and markdown tables, and the report a script prints (and optionally writes).
 
-A script imports this module after ``legjax`` (legjax sets XLA_FLAGS and x64 before jax is
-imported; jax itself is only imported inside functions here)::
+A script imports this module after ``legjax`` (jax itself is only imported inside functions
+here, so a script's own ``legjax.engine.backend.use_cpu_devices`` call still takes effect)::
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import common
+
+Code of another git revision, to time it in the same process as this checkout's:
+``module_at(rev, path, name)`` (one source file, imported as a module of its own) and
+``package_at(rev, name)`` (the whole package, its imports renamed).
 
 Child processes: ``run_child(script, spec)`` runs ``script --child JSON`` and returns the JSON
 dict its last stdout line holds; the script's ``child_main(spec)`` prints it, usually via
@@ -97,6 +101,56 @@ def measure(case, repeats: int, *, warmup: bool) -> Timing:
     while len(walls) < repeats:
         walls.append(timed(call)[0])
     return Timing(min(walls), first, out)
+
+
+# ---------------------------------------------------------------------------------------------
+# code of another revision
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def module_at(rev: str, path: str, name: str, replace: dict[str, str] | None = None):
+    """The file ``path`` (relative to the repository) as of git ``rev``, each key of
+    ``replace`` replaced by its value (its imports of this checkout's modules, names it
+    registers under), imported as the module ``name``; None if git or the revision is
+    missing."""
+    import importlib.util
+    import tempfile
+
+    try:
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"],
+                             capture_output=True, text=True, check=True).stdout  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    for old, new in (replace or {}).items():
+        src = src.replace(old, new)
+    file = Path(tempfile.mkdtemp(prefix="legjax-rev-")) / f"{name}.py"
+    file.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, file)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def package_at(rev: str, name: str) -> str:
+    """The ``legjax`` package as of git ``rev``, importable beside this one as ``name``
+    (``git archive`` into a temporary directory, every ``import legjax`` / ``from legjax``
+    renamed); returns the directory put on ``sys.path``, which lives as long as the process."""
+    import re
+    import tempfile
+
+    tmp = tempfile.mkdtemp(prefix="legjax-rev-")
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "legjax"],
+                         capture_output=True, check=True).stdout  # fmt: skip
+    subprocess.run(["tar", "-x", "-C", tmp], input=tar, check=True)
+    pkg = Path(tmp) / name
+    (Path(tmp) / "legjax").rename(pkg)
+    for file in pkg.rglob("*.py"):
+        src = re.sub(r"\b(from|import) legjax\b", rf"\1 {name}", file.read_text())
+        file.write_text(src)
+    sys.path.insert(0, tmp)
+    return tmp
 
 
 # ---------------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = ("iterations", "status", "period", "multiple_stepping", "pieces_first",
-          "pieces_asymptotic", "signature")  # fmt: skip
+          "pieces_asymptotic", "signature", "compression")  # fmt: skip
 
 
 def main() -> None:

@@ -14,10 +14,12 @@ boundary is decided by that value, not by the decimal grid value), every cell of
 and writes them to ``tests/data/chart_exact_m1.npz`` and ``chart_exact_m2.npz`` (fields:
 ``vbar``, ``alpha`` grids; ``iterations``, ``status``, ``period``, ``multiple_stepping``,
 ``pieces_first``/``pieces_asymptotic`` (..., 2); ``signature`` an index into ``signatures``;
-``known``: the cell is computed (-9 elsewhere); for M1 the same fields prefixed ``col_`` over
-(``col_vbar``, ``alpha400``)). Cells are computed in the order the tests check them (the
-artefact columns at every 4th alpha, the first 250 of each grid's seeded order, then the
-rest) and logged one per line as they finish, so a run can be interrupted and resumed.
+``compression`` (float64: the fraction of the 2 x 1999 starts in the band, as the exact
+computation rounds it); ``known``: the cell is computed (-9 elsewhere); for M1 the same
+fields prefixed ``col_`` over (``col_vbar``, ``alpha400``)). Cells are computed in the
+order the tests check them (the artefact columns at every 4th alpha, the first 250 of each
+grid's seeded order, then the rest) and logged one per line as they finish, so a run can be
+interrupted and resumed.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 KW = dict(nx=2001, n_max=60, band=0.05)
 GEOM = dict(iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 FIELDS = ("iterations", "status", "period", "multiple_stepping", "pieces_first",
-          "pieces_asymptotic", "signature")  # fmt: skip
+          "pieces_asymptotic", "signature", "compression")  # fmt: skip
 
 
 def grids(mech: int) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +124,8 @@ def write(log: Path) -> None:
         for prefix, kind, n0, n1 in parts:
             known = np.zeros((n0, n1), bool)
             arrs = {f: np.full((n0, n1, 2) if f.startswith("pieces") else (n0, n1), -9,
-                               np.int16) for f in FIELDS}  # fmt: skip
+                               float if f == "compression" else np.int16)
+                    for f in FIELDS}  # fmt: skip
             for i in range(n0):
                 for j in range(n1):
                     d = rows.get((kind, mech, i, j))

@@ -20,7 +20,7 @@ from legjax.theory.cycle import Fl, Geometry, Undecided, _fl
 DATA = Path(__file__).resolve().parents[1] / "data"
 KW = dict(nx=2001, n_max=60, band=0.05, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
 FIELDS = ("iterations", "status", "period", "multiple_stepping", "pieces_first",
-          "pieces_asymptotic", "signature")  # fmt: skip
+          "pieces_asymptotic", "signature", "compression")  # fmt: skip
 
 
 def _ref(mech):
@@ -43,10 +43,11 @@ def _mismatch(mech, v, a, want):
 @pytest.mark.parametrize("mech", [1, 2])
 def test_float_chart_equals_exact_on_a_seeded_sample(mech):
     """250 seeded cells of each 100 x 100 chart (500 in all; the first computed cells of the
-    order ``chart_references.order`` draws): iterations, pieces, signature, status, period
-    and multiple stepping equal the exact references cell by cell. Catches every float
-    artefact of docs/chart.md that falls in the sample (before the fix: 169 of the 10000
-    M1 cells and 604 of the M2 cells were wrong, docs/chart.md)."""
+    order ``chart_references.order`` draws): iterations, pieces, signature, status, period,
+    multiple stepping and compression equal the exact references cell by cell. Catches
+    every float artefact of docs/chart.md that falls in the sample (before the fix: 169 of
+    the 10000 M1 cells and 604 of the M2 cells were wrong, docs/chart.md), and a guarded
+    band test that counts a start on a band edge otherwise than the exact one does."""
     ref = _ref(mech)
     nv, na = ref["iterations"].shape
     perm = np.random.default_rng(13 + mech).permutation(nv * na)
@@ -197,7 +198,7 @@ def test_m3_chart_cell_at_alpha3_2_5_is_the_exact_cell():
     kw = dict(KW, n_max=120)
     got, want = _float_and_exact(3, v, a, kw)
     assert not got["exact_fallback"]
-    for f in (*FIELDS, "compression"):
+    for f in FIELDS:
         assert np.array_equal(np.asarray(got[f]), np.asarray(want[f])), f
 
 

@@ -426,7 +426,11 @@ class Geometry:
     def _segments_of(self) -> tuple[Segment, ...]:
         a1, a2, a3 = self.a
         k = a3 * self.ur / self.D
-        tw = self.Tp + self.c * self.iaep / self.ur
+        # M2's window ends where L1 reaches (1 - c) IAEP, or with its retraction if c IAEP > D
+        # (``docs/exact-spec.md``: clip(c IAEP, 0, D) / u_r; an empty one, IAEP <= 0, is
+        # skipped below and M3's ramp is continuous across it)
+        win = self.c * self.iaep
+        tw = self.T1 if win > self.D else self.Tp + win / self.ur
         ramp = k * (tw - self.Tp)  # M3's ramp at the end of M2's window
         # (ts, te, offset, ramp at ts, slope): PEP = IPEP + offset + ramp. M3's ramp is
         # continuous, so the PEP jumps between two segments exactly where the offsets differ;

@@ -413,3 +413,20 @@ def test_iterations_and_phi_star_are_their_pieces_values_start_by_start(mech, v,
         else:
             want = ((float(p.onset_time.a) + float(p.onset_time.b) * float(xk)) / T1) % 1.0
             assert phi[k] == want
+
+
+@pytest.mark.parametrize("num", [float, F])
+def test_m2_window_longer_than_the_retraction_ends_with_it(num):
+    """c IAEP > D (IAEP 1, IPEP 1/2, c 9/10: the window would reach below the IPEP): L1 is in
+    M2's window for all of its retraction, no longer (``docs/exact-spec.md``: the window is
+    ``clip(c IAEP, 0, D) / u_r``; Euler's position test and the exact engine agree). The theory
+    once let the window run past T1, so its "cycle" lasted 1.4 instead of 1.
+    By hand at vbar = v_p = 1 (Tp = 1/2, T1 = 1), a2 = 1/5: from (4/5, retracting) L2 meets
+    the IPEP at s = 3/10 (onset), reaches the IAEP at 4/5 and retracts towards the PEP 7/10
+    of the window; at s = T1 it is back at 4/5, still retracting: one onset, the identity."""
+    geom = dict(iaep=num("1"), ipep=num("0.5"), c=num("0.9"), vp=num("1"))
+    m = theory.first_return(2, num("1"), num("0.2"), "retraction", **geom)
+    x1, prot = m(0.8)
+    assert float(x1) == pytest.approx(0.8, abs=1e-12) and not prot
+    p = m.pieces[int(m.index(0.8))]
+    assert p.onsets == 1 and float(p.onset_time.a + p.onset_time.b * 0.8) == pytest.approx(0.3)

@@ -236,6 +236,13 @@ def _in_band(a, x: np.ndarray, idx: np.ndarray, phi: np.ndarray, target: float,
     return dist <= band
 
 
+def _chatters(p) -> bool:
+    """The piece's last cycle chatters: an onset with the PEP above the AEP (``p.chatter``),
+    or the cycle ran out of ``max_events``, whose rest is chatter (``docs/exact-spec.md``; the
+    walk labels it "chatter" in the sequence, as ``m3dyn`` and ``combined`` read it)."""
+    return p.chatter or bool(p.sequence) and "chatter" in p.sequence[-1]
+
+
 def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, Any]:
     """``classify`` in the arithmetic of its inputs (float, Fraction or Fl)."""
     from legjax import theory
@@ -248,7 +255,7 @@ def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, A
         fr = theory.first_return(mechanism, vbar, alpha, start, **geom)
         sig.append(signature(fr))
         first.append(len(fr.pieces))
-        multi |= any(p.onsets >= 2 and not p.chatter for p in fr.pieces)
+        multi |= any(p.onsets >= 2 and not _chatters(p) for p in fr.pieces)
         a = theory.asymptotic(mechanism, vbar, alpha, start, n_max=n_max, **geom)
         asym_pieces.append(len(a.pieces))
         a = _exact_breakpoints(a, x)
@@ -256,7 +263,7 @@ def _classify(mechanism, vbar, alpha, *, nx, n_max, band, **geom) -> dict[str, A
         it, phi = a.iterations(x, idx), a.phi_star(x, idx)
         iters.append(-1 if np.any(it < 0) else int(it.max()))
         for p in a.pieces:
-            s = "chatter" if p.chatter else p.status
+            s = "chatter" if _chatters(p) else p.status
             status = max(status, STATUS.index(s))
             if p.status == "periodic":
                 period = max(period, int(p.l))

@@ -264,6 +264,30 @@ def test_m3_status_region_i_limit_ii_iii_periodic():
     assert iii["period"] == 2
 
 
+@pytest.mark.usefixtures("x64")  # the exact engine's one_cycle, called directly
+@pytest.mark.parametrize("v, a", [(0.3, 2.2), (0.5, 2.45), (0.8, 2.2)])
+def test_m3_above_d_zeno_cells_are_chatter_not_multiple_stepping(v, a):
+    """alpha3 > D (the top strip of the paper's M3 chart, alpha3 up to 2.5): the PEP rises
+    to IPEP + alpha3 > IAEP within L1's retraction, L2 switches ever faster (Zeno), and every
+    cycle runs out of max_events, whose rest is chatter (docs/exact-spec.md). The exact engine
+    reports chatter in every cycle from every start (the independent check here); the chart
+    read the walk's pieces without their "chatter" label and said finite with multiple
+    stepping."""
+    import jax
+
+    from legjax.engine import exact
+
+    x = np.tile(np.linspace(-0.95, 0.95, 9), 2)
+    prot = np.repeat([False, True], 9)
+    c = jax.jit(jax.vmap(exact.one_cycle, in_axes=(0, 0, None)))(
+        x, prot, exact.params(v, [0, 0, a])
+    )
+    assert np.all(np.asarray(c.chatter) >= 1) and not np.any(np.asarray(c.defined))
+    got = cl(3, v, a, nx=21, n_max=20)
+    assert got["status"] == chart.STATUS.index("chatter")
+    assert not got["multiple_stepping"]
+
+
 # ---- the measurement ------------------------------------------------------------------------
 
 

@@ -192,9 +192,9 @@ def apply_override(data: dict, assignment: str) -> None:
     node[parts[-1]] = parse_value(text.strip())
 
 
-def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Read, override and validate a TOML config file."""
-    path = Path(path)
+def read_toml(path: Path) -> dict:
+    """The TOML file at ``path`` as a dict; a missing, unreadable, non-UTF-8 or malformed
+    file raises ``ConfigError`` (one line naming it). Shared by sweep and chart configs."""
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -204,9 +204,15 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Confi
     except UnicodeDecodeError as e:
         raise ConfigError(f"{path}: not UTF-8 text (byte {e.start}): a config is TOML") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: malformed TOML: {e}") from None
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read, override and validate a TOML config file."""
+    path = Path(path)
+    data = read_toml(path)
     _check_keys(data)
     user = copy.deepcopy(data)  # what the user set, to tell it from defaults
     data = _with_defaults(data)

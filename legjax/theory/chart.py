@@ -92,42 +92,43 @@ def config_hash(text: str) -> str:
 
 def load_chart_config(path, overrides=()) -> ChartConfig:
     """Read, override (``--set``) and validate a chart config."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: malformed TOML: {e}") from None
-    for section in data:
-        if section not in DEFAULTS:
-            raise ConfigError(f"unknown section [{section}] in a chart config; allowed: "
-                              f"{', '.join(DEFAULTS)}")  # fmt: skip
+    data = _config.read_toml(Path(path))
+    _check_chart_keys(data)
     full = copy.deepcopy(DEFAULTS)
     for section, values in data.items():
-        if not isinstance(values, dict):
-            raise ConfigError(f"[{section}] must be a table, got {values!r}")
-        for key in values:
-            if key not in DEFAULTS[section]:
-                raise ConfigError(f"unknown key {section}.{key}; allowed in {section}: "
-                                  f"{', '.join(sorted(DEFAULTS[section]))}")  # fmt: skip
         full[section].update(values)
     for assignment in overrides:
         _config.apply_override(full, assignment)
     return chart_from_dict(full)
 
 
+def _check_chart_keys(data: dict) -> None:
+    """Refuse (one line) a section or key a chart config does not have: in the file, or
+    added by ``--set`` (a misspelt ``--set chart.nmax=100`` would otherwise be ignored)."""
+    for section, values in data.items():
+        if section not in DEFAULTS:
+            raise ConfigError(f"unknown section [{section}] in a chart config; allowed: "
+                              f"{', '.join(DEFAULTS)}")  # fmt: skip
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{section}] must be a table, got {values!r}")
+        for key in values:
+            if key not in DEFAULTS[section]:
+                raise ConfigError(f"unknown key {section}.{key}; allowed in {section}: "
+                                  f"{', '.join(sorted(DEFAULTS[section]))}")  # fmt: skip
+
+
 def chart_from_dict(full: dict) -> ChartConfig:
+    _check_chart_keys(full)
     m, ch = full["model"], full["chart"]
     sweep_like = _config.from_dict({"model": m, "sweep": {"vbar": [0.5]}})  # model checks
     mech = ch["mechanism"]
-    if isinstance(mech, bool) or mech not in (1, 2, 3):
+    if isinstance(mech, bool) or not isinstance(mech, int) or mech not in (1, 2, 3):
         raise ConfigError(f"chart.mechanism must be 1, 2 or 3, got {mech!r}")
     vbar = _config._grid("chart.vbar", ch["vbar"])
     if np.any(vbar <= 0):
         raise ConfigError(f"chart.vbar must be > 0, got min {vbar.min()}")
     alpha = _config._grid("chart.alpha", ch["alpha"])
-    ints = {"nx": 2, "n_max": 1, "workers": 0}
+    ints = {"nx": 3, "n_max": 1, "workers": 0}  # nx: linspace(IPEP, IAEP, nx) less its ends
     for key, lo in ints.items():
         v = ch[key]
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:

@@ -151,6 +151,7 @@ def _states(args) -> int:
         raise legjax.ConfigError(f"--vbar must be > 0, got {args.vbar}")
     if args.starts < 1:
         raise legjax.ConfigError(f"--starts must be >= 1, got {args.starts}")
+    out = _states_output(Path(args.output)) if args.output else None  # before the work
     bar, progress = _bar(args, len(vbar) * len(alpha), "slice", "states")
     try:
         ds = netmap.sweep(cfg, vbar, alpha, starts=args.starts, seed=args.seed, progress=progress)
@@ -173,10 +174,35 @@ def _states(args) -> int:
                 )
                 print(f"  {str(s.classification.values):<11} basin {float(s.basin):.2f} "
                       f"period {int(s.period)} rho {float(s.rho):.4f}  {ph}")  # fmt: skip
-    if args.output:
-        ds.to_netcdf(args.output, engine="h5netcdf")
-        print(f"wrote {args.output}")
+    if out is not None:
+        from legjax.cube.io import atomic_path
+
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out) as tmp:  # a kill mid-write leaves the old file, or none
+            ds.to_netcdf(tmp, engine="h5netcdf")
+        print(f"wrote {out}")
     return 0
+
+
+def _states_output(out: Path) -> Path:
+    """``legjax states -o OUT``, checked before the (possibly long) work: not a folder, and
+    if it exists, a file that an earlier ``legjax states`` wrote (replaced as before); any
+    other file (a cube, a chart, the config itself) is refused in one line, untouched."""
+    from legjax.config import ConfigError
+    from legjax.cube import io
+
+    if out.is_dir():
+        raise ConfigError(f"output path {out} is a directory")
+    if out.exists():
+        try:
+            with io.open_lazy(out) as ds:
+                kind = ds.attrs.get("legjax_kind")
+        except (OSError, ValueError):
+            kind = None
+        if kind != "netmap-states":
+            raise ConfigError(f"{out} exists and holds no legjax states (a cube, a chart, a "
+                              "config, ...): remove it or choose another -o")  # fmt: skip
+    return out
 
 
 def _config_verb(sub, name: str, help: str, out_help: str) -> argparse.ArgumentParser:
@@ -249,15 +275,19 @@ def _load(args, default_out=lambda p: p):
     import legjax
 
     cfg = _config(args)
-    out = _output(Path(args.output or default_out(Path(cfg.path))), legjax.ConfigError)
+    out = _output(Path(args.output or default_out(Path(cfg.path))), legjax.ConfigError,
+                  args.config)  # fmt: skip
     return cfg, out
 
 
-def _output(out: Path, error) -> Path:
+def _output(out: Path, error, config=None) -> Path:
     """``out``, checked: a ``.zarr`` path (a store: a folder) needs the zarr extra (one line
-    if it is missing, before any work); any other path must not be a folder."""
+    if it is missing, before any work); any other path must not be a folder, nor the
+    ``config`` file itself (refused even with ``--overwrite``: never the intent)."""
     from legjax.cube import zarrstore
 
+    if config is not None and out.exists() and os.path.samefile(out, config):
+        raise error(f"output path {out} is the config {config}: choose another -o")
     if zarrstore.is_zarr(out):
         zarrstore.require_zarr()
     elif out.is_dir():
@@ -326,7 +356,7 @@ def _chart(args) -> int:
     from legjax.theory import chart
 
     cfg = chart.load_chart_config(args.config, args.overrides)
-    out = _output(Path(args.output or cfg.path), chart.ConfigError)
+    out = _output(Path(args.output or cfg.path), chart.ConfigError, args.config)
     args.out_path = out  # for the interrupt message
     with output_lock(out):
         remove_stale_temp(out)
@@ -690,12 +720,9 @@ def _plot(args) -> int:
     import legjax
     from legjax.cube.io import CubeError
     from legjax.plot import plot_cube
-    from legjax.plot.density import image_formats, select
+    from legjax.plot.density import select
 
-    out = Path(args.output or Path(args.cube).with_suffix(".png"))
-    if out.suffix.lstrip(".").lower() not in image_formats():
-        raise CubeError(f"output {out} is not an image: use one of "
-                        f".{', .'.join(image_formats())} (-o x.png)")  # fmt: skip
+    out = _image_path(args.output or Path(args.cube).with_suffix(".png"))
     ds = legjax.open_cube(args.cube)
     picks = dict(alpha=args.alpha, vbar=args.vbar, leg=args.leg, start=args.start)
     if ds.attrs.get("kind") == "chart":
@@ -713,6 +740,22 @@ def _plot(args) -> int:
                         "for the vbar-phi image")  # fmt: skip
     print(f"wrote {plot_cube(select(ds, **picks), out)}")
     return 0
+
+
+def _image_path(out) -> Path:
+    """``out`` as a Path, checked before any work: its suffix must be an image format that
+    matplotlib writes (else it refuses, or, with no suffix, writes ``out.png`` while the
+    command would report ``out``)."""
+    from legjax.config import ConfigError
+    from legjax.plot.density import image_formats
+
+    out = Path(out)
+    if out.suffix.lstrip(".").lower() not in image_formats():
+        raise ConfigError(f"output {out} is not an image: use one of "
+                          f".{', .'.join(image_formats())} (-o x.png)")  # fmt: skip
+    if out.is_dir():
+        raise ConfigError(f"output path {out} is a directory")
+    return out
 
 
 def _info(args) -> int:
@@ -773,6 +816,8 @@ def _compare(args) -> int:
     from legjax.cube import compare
     from legjax.plot.compare import plot_side_by_side
 
+    if args.output:
+        _image_path(args.output)  # before the table: a bad -o is refused up front
     a, b = legjax.open_cube(args.a), legjax.open_cube(args.b)
     print(compare.table(compare.distances(a, b)))
     if args.output:
@@ -793,9 +838,9 @@ def _figure(args) -> int:
     for note in _config_sign_notes(args.mechanism, args.alpha):
         log.warning("%s", note)
     name = f"fig3_M{tag(args.mechanism)}_vbar{args.vbar:g}_alpha{tag(args.alpha)}_{args.start}"
+    out = _image_path(args.output or f"{name}.png")
     try:  # theory rejects bad parameters with ValueError: bad input, not a crash
-        out = figures.fig3(args.mechanism, args.vbar, args.alpha, args.start,
-                           out=args.output or f"{name}.png")  # fmt: skip
+        out = figures.fig3(args.mechanism, args.vbar, args.alpha, args.start, out=out)
     except ValueError as e:
         print(f"legjax: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -821,7 +866,7 @@ def _gait(args) -> int:
     from legjax.plot import gait
 
     cfg = _config(args)
-    out = args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png"
+    out = _image_path(args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png")
     try:  # out-of-range ic, alpha index, times: bad input, not a crash
         data = gait.gait_data(cfg, args.vbar, ic=args.ic, alpha_index=args.alpha_index,
                               t_start=args.t_start, duration=args.duration)  # fmt: skip

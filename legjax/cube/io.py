@@ -434,7 +434,7 @@ def open_lazy(path: str | os.PathLike) -> xr.Dataset:
         return xr.open_dataset(path, engine=ENGINE)
     except CubeError:
         raise
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, RuntimeError) as e:  # h5py: RuntimeError too
         kind = "zarr store" if zarr else "NetCDF4 cube"
         raise CubeError(f"{path} is not a readable {kind} ({type(e).__name__}: {e})") from e
 
@@ -446,5 +446,5 @@ def open_cube(path: str | os.PathLike) -> xr.Dataset:
     with open_lazy(path) as ds:
         try:
             return ds.load()
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, ValueError, KeyError, RuntimeError) as e:
             raise CubeError(f"{path} is not a readable cube ({type(e).__name__}: {e})") from e

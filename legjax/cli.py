@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import math
 import os
 import re
 import signal
@@ -151,6 +152,8 @@ def _states(args) -> int:
         raise legjax.ConfigError(f"--vbar must be > 0, got {args.vbar}")
     if args.starts < 1:
         raise legjax.ConfigError(f"--starts must be >= 1, got {args.starts}")
+    if args.seed is not None and not 0 <= args.seed < 2**63:  # as sweep.ic.seed
+        raise legjax.ConfigError(f"--seed must be an integer in [0, 2^63), got {args.seed}")
     out = _states_output(Path(args.output)) if args.output else None  # before the work
     bar, progress = _bar(args, len(vbar) * len(alpha), "slice", "states")
     try:
@@ -232,13 +235,19 @@ def _numbers(kind):
 
 
 def _values(kind):
-    """argparse type: "0.5,1" -> [0.5, 1.0] (a selection of coordinate values)."""
+    """argparse type: "0.5,1" -> [0.5, 1.0] (a selection of coordinate values): at least one
+    value, numbers finite (NaN matched no coordinate and silently selected the first)."""
 
     def parse(text: str):
         try:
-            return [kind(v.strip()) for v in text.split(",") if v.strip()]
+            vals = [kind(v.strip()) for v in text.split(",") if v.strip()]
         except ValueError:
             raise argparse.ArgumentTypeError(f"not a comma-separated list: {text!r}") from None
+        if not vals:
+            raise argparse.ArgumentTypeError(f"no value given: {text!r}")
+        if kind is float and not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(f"not finite: {text!r}")
+        return vals
 
     return parse
 

@@ -123,6 +123,8 @@ def select(ds, *, alpha=None, vbar=None, leg=None, start=None):
         tol = 0.5 * float(np.min(np.diff(np.sort(have)))) if len(have) > 1 else 1e-9
         idx = []
         for w in want:
+            if not np.isfinite(float(w)):  # NaN: argmin would pick the first value
+                raise CubeError(f"{dim} {float(w):g} is not in the cube (not finite)")
             k = int(np.argmin(np.abs(have - float(w))))
             if abs(have[k] - float(w)) > tol + 1e-12:
                 raise CubeError(

@@ -30,6 +30,7 @@ from legjax.engine.backend import float64
 from legjax.engine.model import LegState, StepParams, step
 
 PAIR_LEGS = ("L1", "L2")
+MAX_SHOWN_STEPS = 10**7  # steps a gait plot shows (1e5 time units at dt = 0.01); flags kept
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -157,7 +158,8 @@ def gait_data(
     alpha_index: index into ``cfg.alpha`` (the pair's alpha, or a network's group factor).
     t_start: first shown time (default ``cfg.transient``), rounded to a whole step.
     duration: shown time (default five uncoupled periods), rounded to whole steps.
-    Raises ``ValueError`` for an index out of range, vbar <= 0, duration <= 0 or t_start < 0.
+    Raises ``ValueError`` for an index out of range, vbar <= 0, duration <= 0 or t_start < 0,
+    a duration above ``MAX_SHOWN_STEPS`` steps, or t_start + duration above 2^31 steps.
     """
     vbar = _positive("vbar", vbar)
     n_ic = len(cfg.starts) * len(cfg.x0) if cfg.network is None else cfg.network.n_ic
@@ -170,6 +172,12 @@ def gait_data(
         raise ValueError(f"t_start must be a finite number >= 0, got {t_start!r}")
     n_start = int(round(float(t_start) / cfg.dt))
     n_steps = max(1, int(round(duration / cfg.dt)))
+    if n_steps > MAX_SHOWN_STEPS:  # every shown step is kept (legs x n_steps flags)
+        raise ValueError(f"duration = {duration:g} is {n_steps:,} steps of dt = {cfg.dt:g}, "
+                         f"above the {MAX_SHOWN_STEPS:,} a gait plot keeps")  # fmt: skip
+    if n_start + n_steps >= 2**31 - 1:  # as integrate.transient + window
+        raise ValueError(f"t_start + duration = {t_start + duration:g} needs more than 2^31 "
+                         f"steps of dt = {cfg.dt:g}")  # fmt: skip
 
     one = _at_speed(cfg, vbar, period)
     state, params = _one_run(one, ic, alpha_index)

@@ -331,7 +331,8 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
             finish(i, _row(t))
     else:
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs jax
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_exit_with_parent,
+                                    initargs=(os.getpid(),)) as pool:  # fmt: skip
             futures = {pool.submit(_row, t): i for i, t in tasks.items()}
             try:
                 for f in cf.as_completed(futures):
@@ -343,6 +344,23 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return rows
+
+
+def _exit_with_parent(parent: int, every_s: float = 0.5) -> None:
+    """Pool initializer: a daemon thread ends this worker (``os._exit``) once ``parent``, the
+    process that started it, is gone. A ``legjax chart`` killed without cleanup (SIGKILL,
+    SIGTERM) otherwise left its workers blocked on the pool's queue for ever: running their
+    rows for nothing, then idle, holding the terminal's or a pipe's output open (so
+    ``legjax chart ... | tee log`` never returned)."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="legjax-parent-watch", daemon=True).start()
 
 
 def _read_row(store, i: int, n_alpha: int) -> dict[str, np.ndarray] | None:

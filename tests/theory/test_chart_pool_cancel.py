@@ -23,7 +23,7 @@ def _pool(monkeypatch):
     release = threading.Event()
 
     class Threads(cf.ThreadPoolExecutor):
-        def __init__(self, n, mp_context=None):
+        def __init__(self, n, mp_context=None, **kw):  # kw: the workers' initializer
             super().__init__(n)
 
         def shutdown(self, wait=True, *, cancel_futures=False):
@@ -69,3 +69,65 @@ def test_queued_rows_are_cancelled_when_the_pooled_chart_stops(tmp_path, monkeyp
     assert VBARS[0] in rows and len(rows) <= 3, sorted(rows)
     kept = {0} if stop == "interrupt" else set()  # rows finished after the stop: not kept
     assert chart.chart_store(tmp_path / "c.nc", cfg).done() == kept
+
+
+def _children(pid: int) -> set[int]:
+    """The live processes whose parent is ``pid`` (Linux /proc)."""
+    import os
+
+    kids = set()
+    for d in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                stat = f.read()
+        except (OSError, ValueError):
+            continue
+        fields = stat.rsplit(")", 1)[1].split()  # after "pid (comm)": state ppid ...
+        if fields[1] == str(pid) and fields[0] != "Z":
+            kids.add(int(d))
+    return kids
+
+
+@pytest.mark.skipif(not __import__("os").path.isdir("/proc/self"), reason="needs Linux /proc")
+def test_workers_end_when_the_chart_process_is_killed(tmp_path):
+    """Bug caught: ``kill -9`` (or SIGTERM) of ``legjax chart`` left its spawned workers
+    blocked on the pool's queue for ever, holding the command's stdout and stderr open: a
+    pipe (here ``communicate()``, in a shell ``| tee``) never reached its end. Workers must
+    exit within a few seconds of their parent."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent.parent
+    env = dict(os.environ, PYTHONPATH=str(root), LEGJAX_CPU_DEVICES="1")
+    argv = [sys.executable, "-m", "legjax", "chart", str(root / "configs/chart_m1.toml"), "-q",
+            "-o", str(tmp_path / "c.nc"), "--set", "chart.workers=2", "--set",
+            "chart.vbar.num=8", "--set", "chart.alpha.num=8", "--set", "chart.nx=401"]  # fmt: skip
+    p = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers := _children(p.pid)) < 2:  # the workers (and a resource tracker)
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.1)
+        time.sleep(1.0)  # the workers run their first rows
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+        p.communicate(timeout=20)  # EOF on both pipes: every worker has exited
+    finally:
+        p.kill()
+    deadline = time.monotonic() + 10  # their files are closed; the exit itself may lag
+    while left := {pid for pid in workers if _running(pid)}:
+        assert time.monotonic() < deadline, f"workers {left} outlived their parent"
+        time.sleep(0.1)
+
+
+def _running(pid: int) -> bool:
+    """``pid`` exists and is no zombie (an orphan waits for pid 1 or a subreaper to reap)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False

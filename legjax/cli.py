@@ -460,6 +460,10 @@ def _reproduce(args) -> int:
     out = args.output or (reproduce.DOCS_IMG if args.gallery else
                           "results/beyond" if args.beyond else "results/reproduce")  # fmt: skip
     args.out_path = "" if args.gallery else out  # for the interrupt message
+    if Path(out).exists() and not Path(out).is_dir():  # before any work (was a traceback)
+        from legjax.config import ConfigError
+
+        raise ConfigError(f"output folder {out} is a file: choose another -o")
     try:
         if args.gallery:
             n = len(reproduce.gallery(out, quick=args.quick, progress=progress))
@@ -488,7 +492,7 @@ def _sweep(args) -> int:
     cfg, out = _load(args)
     args.out_path = out  # for the interrupt message
     if args.dry_run:
-        return _dry_run(cfg, out)
+        return _dry_run(cfg, out, overwrite=args.overwrite)
     with output_lock(out):
         remove_stale_temp(out)  # of a killed run: we hold the lock, nobody else writes them
         if _up_to_date(out, ("sweep", cfg.method, cfg.hash()), args.overwrite):
@@ -612,7 +616,7 @@ def _timed(progress, store, t0: float, check=lambda: None):
         nonlocal said
         if progress is not None:
             progress(done, total)
-        if not said and done > start:
+        if not said and start < done < total:  # none after the last chunk: nothing left
             said = True
             wall = time.perf_counter() - t0
             rest = wall / (done - start) * (total - done)
@@ -684,7 +688,7 @@ def _other_build(out: Path) -> bool:
     return False
 
 
-def _dry_run(cfg, out: Path) -> int:
+def _dry_run(cfg, out: Path, overwrite: bool = False) -> int:
     """``legjax sweep --dry-run``: the plan, disk and memory estimates; nothing written."""
     from legjax.cube import zarrstore
     from legjax.sweep import estimate
@@ -709,7 +713,9 @@ def _dry_run(cfg, out: Path) -> int:
         print(f"time: {work:.3g} leg-steps, about {_duration(work / EULER_RATE)} at "
               f"{EULER_RATE:.1e} leg-steps/s (2 CPU cores, docs/performance.md; the sweep "
               "logs its own estimate after its first chunk)")  # fmt: skip
-    if out.exists():
+    if out.exists() and overwrite:
+        print(f"output: {out} exists: --overwrite would recompute it")
+    elif out.exists():
         same = _identity(out) == ("sweep", cfg.method, cfg.hash())
         if same and zarr and zarrstore.is_partial(out) and _other_build(out):
             print(f"output: {out} holds this sweep part way, from another legjax build: the "

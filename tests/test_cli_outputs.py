@@ -104,3 +104,28 @@ def test_cube_with_corrupt_metadata_is_one_line(cube_path, tmp_path, capsys):
     for verb in (["info"], ["plot"], ["compare", str(cube_path)]):
         assert cli.main([*verb, str(bad)]) == 2
         _one_line(capsys, "bad.nc", "not a readable")
+
+
+def test_reproduce_into_a_file_is_one_line(tmp_path, capsys):
+    """``reproduce -o FILE`` was a FileExistsError traceback from mkdir."""
+    f = tmp_path / "afile"
+    f.write_text("keep")
+    assert cli.main(["reproduce", "--quick", "-q", "-o", str(f)]) == 2
+    _one_line(capsys, "afile")
+    assert f.read_text() == "keep"
+
+
+def test_dry_run_with_overwrite_does_not_call_the_cube_up_to_date(tmp_path, capsys):
+    """``sweep --dry-run --overwrite`` over this config's own cube said "it is up to date"
+    (the sweep would recompute it); and a one-chunk sweep logged "estimated 0 s for the
+    other 0 runs"."""
+    out = tmp_path / "o.nc"
+    sets = ["--set", "sweep.vbar=[0.5]", "--set", "sweep.ic.num=2", "-o", str(out)]
+    assert cli.main(["sweep", str(ROOT / "configs/quickstart.toml"), *sets]) == 0
+    assert "other 0 runs" not in capsys.readouterr().err
+    assert cli.main(["sweep", str(ROOT / "configs/quickstart.toml"), *sets, "--dry-run"]) == 0
+    assert "up to date" in capsys.readouterr().out  # without --overwrite: as before
+    argv = ["sweep", str(ROOT / "configs/quickstart.toml"), *sets, "--dry-run", "--overwrite"]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "up to date" not in printed and "--overwrite would recompute it" in printed

@@ -205,6 +205,8 @@ def _states_output(out: Path) -> Path:
         if kind != "netmap-states":
             raise ConfigError(f"{out} exists and holds no legjax states (a cube, a chart, a "
                               "config, ...): remove it or choose another -o")  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    io.temp_path(out).unlink()  # the folder takes files: else refused now, not after the work
     return out
 
 
@@ -958,6 +960,10 @@ def _main(argv: list[str]) -> int:
                  "reproduce": _reproduce, "states": _states}  # fmt: skip
         return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        print(f"legjax: error: {e}", file=sys.stderr)
+    except OSError as e:  # any other about a named path: -o under a file, a read-only disk
+        if e.filename is None:  # not about a path the user named (a broken pipe: main())
+            raise
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
         out = str(getattr(args, "out_path", ""))

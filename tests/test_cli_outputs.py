@@ -129,3 +129,27 @@ def test_dry_run_with_overwrite_does_not_call_the_cube_up_to_date(tmp_path, caps
     assert cli.main(argv) == 0
     printed = capsys.readouterr().out
     assert "up to date" not in printed and "--overwrite would recompute it" in printed
+
+
+@pytest.mark.parametrize(
+    "verb",
+    [
+        ["sweep", "QUICK", "-q", "--set", "sweep.vbar=[0.5]", "--set", "sweep.ic.num=2", "-o"],
+        ["theory", "QUICK", "-q", "--set", "sweep.vbar=[0.5]", "-o"],
+        ["plot", "CUBE", "-o"],
+        ["figure", "fig3", "-o"],
+        ["reproduce", "--quick", "-q", "-o"],
+        ["states", "QUICK", "--vbar", "0.5", "--starts", "2", "-o"],
+    ],
+)
+def test_output_under_a_file_is_one_line(cube_path, tmp_path, capsys, verb):
+    """``-o FILE/x`` (a path below a regular file) was a FileExistsError or
+    NotADirectoryError traceback: main() caught only a few OSError kinds. states must refuse
+    it before its work (its table is not printed)."""
+    blocker = tmp_path / "afile"
+    blocker.write_text("keep")
+    subst = {"QUICK": str(ROOT / "configs/quickstart.toml"), "CUBE": str(cube_path)}
+    argv = [subst.get(a, a) for a in verb] + [str(blocker / "x.png")]
+    assert cli.main(argv) == 2
+    io = _one_line(capsys, "afile")
+    assert io.out == "" and blocker.read_text() == "keep"

@@ -752,6 +752,12 @@ def _plot(args) -> int:
         return 0
     if "density" not in ds:
         raise CubeError(f"{args.cube} holds no density variable: not a legjax cube or chart")
+    from legjax.cube import zarrstore
+
+    status = zarrstore.status_line(ds)
+    if status and int(ds["done"].values.sum()) < ds.sizes["chunk"]:  # a store still growing
+        log.warning("%s: %s; its unfinished slices (density NaN) are drawn empty, as "
+                    "slices with no defined phase are", args.cube, status)  # fmt: skip
     if args.vbar is not None and len(args.vbar) > 3:
         raise CubeError(f"--vbar takes at most 3 speeds (got {len(args.vbar)}); leave it out "
                         "for the vbar-phi image")  # fmt: skip

@@ -272,3 +272,26 @@ def test_a_zarr_store_of_another_legjax_build_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(_version, "build_id", lambda: "bbbb")
     with pytest.raises(StoreError, match=r"another legjax \(build aaaa; this is build bbbb\)"):
         zarrstore.ZarrSweepStore(out, cfg, cfg.n_runs, cfg.chunk_size)
+
+
+def test_plot_of_a_growing_store_says_it_is_partial(tmp_path, capsys):
+    """Bug caught: ``legjax plot`` of a store still growing (or stopped part way) drew its
+    unfinished slices (density NaN) black, as zero density, with nothing saying so: the plot
+    of a partial sweep read as a finished one. It warns, naming the chunks done; a complete
+    store plots without the warning."""
+    grid = {"vbar": [0.5, 0.7, 0.9], "alpha": [-0.6], "ic": {"num": 7, "start": ["retraction"]}}
+    cfg = config.from_dict({"sweep": grid, "run": {"chunk_size": 10}})
+    store = zarrstore.ZarrSweepStore(tmp_path / "s.zarr", cfg, cfg.n_runs, 10)
+    store.create()
+    results = _synthetic(cfg.n_runs, 2, 5)
+    lo, hi = store.bounds(0)
+    store.write(0, {f: a[lo:hi] for f, a in results.items()})  # 1 of 3 chunks
+    assert cli.main(["plot", str(store.path), "-o", str(tmp_path / "p.png")]) == 0
+    err = capsys.readouterr().err
+    assert "chunks done: 1 of 3 (partial" in err and "drawn empty" in err
+    for k in (1, 2):
+        lo, hi = store.bounds(k)
+        store.write(k, {f: a[lo:hi] for f, a in results.items()})
+    store.finish({"wall_time_s": 1.0})
+    assert cli.main(["plot", str(store.path), "-o", str(tmp_path / "p.png")]) == 0
+    assert "partial" not in capsys.readouterr().err

@@ -512,6 +512,7 @@ def _sweep(args) -> int:
             log.info("resuming %s: %d of %d chunks already done%s", store.dir,
                      len(store.done_before), store.n_chunks, note)  # fmt: skip
         runs = cfg.n_runs
+        resumed = sum(store.bounds(k)[1] - store.bounds(k)[0] for k in store.done_before)
         legs = 2 if cfg.network is None else len(cfg.network.legs)
         steps = cfg.n_transient + cfg.n_window
         bar, progress = _bar(args, runs, "run", "sweep")
@@ -530,8 +531,10 @@ def _sweep(args) -> int:
     wall = time.perf_counter() - t0
     shown = ", ".join(f"{n} {c}" for n, c in zip(reduce.STATUS, counts, strict=True) if c)
     what = "run statuses" if cfg.network is None else "(run, leg) statuses"
-    rate = "" if cfg.method == "exact" else (
-        f", {legs * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
+    # the rate of the runs computed here: resumed chunks cost nothing (they inflated it)
+    work = legs * (runs - resumed) * steps
+    rate = "" if cfg.method == "exact" or runs == resumed else (
+        f", {work / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
     print(f"wrote {out}: {runs} runs x {legs} legs x {steps} steps ({what}: {shown}) "
           f"in {wall:.1f} s{rate}")  # fmt: skip
     with io.open_lazy(out) as ds:  # lazily: only clusters is read

@@ -153,3 +153,19 @@ def test_output_under_a_file_is_one_line(cube_path, tmp_path, capsys, verb):
     assert cli.main(argv) == 2
     io = _one_line(capsys, "afile")
     assert io.out == "" and blocker.read_text() == "keep"
+
+
+def test_a_fully_resumed_sweep_reports_no_engine_rate(tmp_path, capsys):
+    """The summary's leg-steps/s counted the resumed chunks' runs as computed in this
+    process: a sweep whose chunks were all on disk reported e.g. 2e+09 leg-steps/s (above
+    the engine's rate) for no computation at all."""
+    out = tmp_path / "o.nc"
+    sets = ["sweep.vbar=[0.5, 0.9]", "sweep.ic.num=2", "run.chunk_size=2"]
+    argv = ["sweep", str(ROOT / "configs/quickstart.toml"), "-q", "-o", str(out)]
+    argv += [a for s in sets for a in ("--set", s)]
+    assert cli.main([*argv, "--keep-chunks"]) == 0
+    assert "leg-steps/s" in capsys.readouterr().out  # computed here: the rate is shown
+    out.unlink()  # the cube lost, its 2 chunk files kept: the rerun computes nothing
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"wrote {out}: 4 runs") and "leg-steps/s" not in printed

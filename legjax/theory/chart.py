@@ -122,8 +122,9 @@ def chart_from_dict(full: dict) -> ChartConfig:
     m, ch = full["model"], full["chart"]
     sweep_like = _config.from_dict({"model": m, "sweep": {"vbar": [0.5]}})  # model checks
     mech = ch["mechanism"]
-    if isinstance(mech, bool) or not isinstance(mech, int) or mech not in (1, 2, 3):
+    if isinstance(mech, bool) or mech not in (1, 2, 3):
         raise ConfigError(f"chart.mechanism must be 1, 2 or 3, got {mech!r}")
+    mech = int(mech)  # 1.0 reads as 1, as network.mechanism does (it indexed lists)
     vbar = _config._grid("chart.vbar", ch["vbar"])
     if np.any(vbar <= 0):
         raise ConfigError(f"chart.vbar must be > 0, got min {vbar.min()}")

@@ -48,9 +48,19 @@ def test_nx_below_three_is_refused(tmp_path, capsys):
     assert cfg.nx == 3
 
 
-def test_float_mechanism_is_refused(tmp_path, capsys):
-    """``chart.mechanism = 1.0`` passed ``in (1, 2, 3)`` and crashed in every cell."""
+def test_float_mechanism_reads_as_the_integer(tmp_path, capsys):
+    """``chart.mechanism = 1.0`` passed ``in (1, 2, 3)`` and then crashed in every cell (a
+    float indexed a list); it now reads as 1, as ``network.mechanism = 1.0`` does in a sweep:
+    the chart equals that of ``chart.mechanism = 1``."""
+    import xarray as xr
+
     cfg = ROOT / "configs/chart_m1.toml"
-    rc, err, out = _chart(tmp_path, capsys, cfg, "--set", "chart.mechanism=1.0")
-    assert rc == 2 and not out.exists()
-    assert err.count("\n") == 1 and "chart.mechanism" in err
+    outs = []
+    for m in ("1.0", "1"):
+        out = tmp_path / f"c{m}.nc"
+        argv = ["chart", str(cfg), "-q", "-o", str(out), *SMALL, "--set", "chart.workers=1"]
+        assert cli.main([*argv, "--set", f"chart.mechanism={m}"]) == 0
+        outs.append(xr.load_dataset(out))
+    assert outs[0].attrs["mechanism"] == 1
+    for k in ("iterations", "status", "pieces_first", "signature", "compression"):
+        assert outs[0][k].equals(outs[1][k]), k

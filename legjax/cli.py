@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import math
 import os
 import re
 import signal
@@ -151,6 +152,9 @@ def _states(args) -> int:
         raise legjax.ConfigError(f"--vbar must be > 0, got {args.vbar}")
     if args.starts < 1:
         raise legjax.ConfigError(f"--starts must be >= 1, got {args.starts}")
+    if args.seed is not None and not 0 <= args.seed < 2**63:  # as sweep.ic.seed
+        raise legjax.ConfigError(f"--seed must be an integer in [0, 2^63), got {args.seed}")
+    out = _states_output(Path(args.output)) if args.output else None  # before the work
     bar, progress = _bar(args, len(vbar) * len(alpha), "slice", "states")
     try:
         ds = netmap.sweep(cfg, vbar, alpha, starts=args.starts, seed=args.seed, progress=progress)
@@ -173,10 +177,37 @@ def _states(args) -> int:
                 )
                 print(f"  {str(s.classification.values):<11} basin {float(s.basin):.2f} "
                       f"period {int(s.period)} rho {float(s.rho):.4f}  {ph}")  # fmt: skip
-    if args.output:
-        ds.to_netcdf(args.output, engine="h5netcdf")
-        print(f"wrote {args.output}")
+    if out is not None:
+        from legjax.cube.io import atomic_path
+
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out) as tmp:  # a kill mid-write leaves the old file, or none
+            ds.to_netcdf(tmp, engine="h5netcdf")
+        print(f"wrote {out}")
     return 0
+
+
+def _states_output(out: Path) -> Path:
+    """``legjax states -o OUT``, checked before the (possibly long) work: not a folder, and
+    if it exists, a file that an earlier ``legjax states`` wrote (replaced as before); any
+    other file (a cube, a chart, the config itself) is refused in one line, untouched."""
+    from legjax.config import ConfigError
+    from legjax.cube import io
+
+    if out.is_dir():
+        raise ConfigError(f"output path {out} is a directory")
+    if out.exists():
+        try:
+            with io.open_lazy(out) as ds:
+                kind = ds.attrs.get("legjax_kind")
+        except (OSError, ValueError):
+            kind = None
+        if kind != "netmap-states":
+            raise ConfigError(f"{out} exists and holds no legjax states (a cube, a chart, a "
+                              "config, ...): remove it or choose another -o")  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    io.temp_path(out).unlink()  # the folder takes files: else refused now, not after the work
+    return out
 
 
 def _config_verb(sub, name: str, help: str, out_help: str) -> argparse.ArgumentParser:
@@ -206,13 +237,19 @@ def _numbers(kind):
 
 
 def _values(kind):
-    """argparse type: "0.5,1" -> [0.5, 1.0] (a selection of coordinate values)."""
+    """argparse type: "0.5,1" -> [0.5, 1.0] (a selection of coordinate values): at least one
+    value, numbers finite (NaN matched no coordinate and silently selected the first)."""
 
     def parse(text: str):
         try:
-            return [kind(v.strip()) for v in text.split(",") if v.strip()]
+            vals = [kind(v.strip()) for v in text.split(",") if v.strip()]
         except ValueError:
             raise argparse.ArgumentTypeError(f"not a comma-separated list: {text!r}") from None
+        if not vals:
+            raise argparse.ArgumentTypeError(f"no value given: {text!r}")
+        if kind is float and not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(f"not finite: {text!r}")
+        return vals
 
     return parse
 
@@ -249,15 +286,19 @@ def _load(args, default_out=lambda p: p):
     import legjax
 
     cfg = _config(args)
-    out = _output(Path(args.output or default_out(Path(cfg.path))), legjax.ConfigError)
+    out = _output(Path(args.output or default_out(Path(cfg.path))), legjax.ConfigError,
+                  args.config)  # fmt: skip
     return cfg, out
 
 
-def _output(out: Path, error) -> Path:
+def _output(out: Path, error, config=None) -> Path:
     """``out``, checked: a ``.zarr`` path (a store: a folder) needs the zarr extra (one line
-    if it is missing, before any work); any other path must not be a folder."""
+    if it is missing, before any work); any other path must not be a folder, nor the
+    ``config`` file itself (refused even with ``--overwrite``: never the intent)."""
     from legjax.cube import zarrstore
 
+    if config is not None and out.exists() and os.path.samefile(out, config):
+        raise error(f"output path {out} is the config {config}: choose another -o")
     if zarrstore.is_zarr(out):
         zarrstore.require_zarr()
     elif out.is_dir():
@@ -326,7 +367,7 @@ def _chart(args) -> int:
     from legjax.theory import chart
 
     cfg = chart.load_chart_config(args.config, args.overrides)
-    out = _output(Path(args.output or cfg.path), chart.ConfigError)
+    out = _output(Path(args.output or cfg.path), chart.ConfigError, args.config)
     args.out_path = out  # for the interrupt message
     with output_lock(out):
         remove_stale_temp(out)
@@ -421,6 +462,10 @@ def _reproduce(args) -> int:
     out = args.output or (reproduce.DOCS_IMG if args.gallery else
                           "results/beyond" if args.beyond else "results/reproduce")  # fmt: skip
     args.out_path = "" if args.gallery else out  # for the interrupt message
+    if Path(out).exists() and not Path(out).is_dir():  # before any work (was a traceback)
+        from legjax.config import ConfigError
+
+        raise ConfigError(f"output folder {out} is a file: choose another -o")
     try:
         if args.gallery:
             n = len(reproduce.gallery(out, quick=args.quick, progress=progress))
@@ -449,7 +494,7 @@ def _sweep(args) -> int:
     cfg, out = _load(args)
     args.out_path = out  # for the interrupt message
     if args.dry_run:
-        return _dry_run(cfg, out)
+        return _dry_run(cfg, out, overwrite=args.overwrite)
     with output_lock(out):
         remove_stale_temp(out)  # of a killed run: we hold the lock, nobody else writes them
         if _up_to_date(out, ("sweep", cfg.method, cfg.hash()), args.overwrite):
@@ -467,6 +512,7 @@ def _sweep(args) -> int:
             log.info("resuming %s: %d of %d chunks already done%s", store.dir,
                      len(store.done_before), store.n_chunks, note)  # fmt: skip
         runs = cfg.n_runs
+        resumed = sum(store.bounds(k)[1] - store.bounds(k)[0] for k in store.done_before)
         legs = 2 if cfg.network is None else len(cfg.network.legs)
         steps = cfg.n_transient + cfg.n_window
         bar, progress = _bar(args, runs, "run", "sweep")
@@ -485,8 +531,10 @@ def _sweep(args) -> int:
     wall = time.perf_counter() - t0
     shown = ", ".join(f"{n} {c}" for n, c in zip(reduce.STATUS, counts, strict=True) if c)
     what = "run statuses" if cfg.network is None else "(run, leg) statuses"
-    rate = "" if cfg.method == "exact" else (
-        f", {legs * runs * steps / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
+    # the rate of the runs computed here: resumed chunks cost nothing (they inflated it)
+    work = legs * (runs - resumed) * steps
+    rate = "" if cfg.method == "exact" or runs == resumed else (
+        f", {work / wall:.3g} leg-steps/s incl. compilation")  # fmt: skip
     print(f"wrote {out}: {runs} runs x {legs} legs x {steps} steps ({what}: {shown}) "
           f"in {wall:.1f} s{rate}")  # fmt: skip
     with io.open_lazy(out) as ds:  # lazily: only clusters is read
@@ -573,7 +621,7 @@ def _timed(progress, store, t0: float, check=lambda: None):
         nonlocal said
         if progress is not None:
             progress(done, total)
-        if not said and done > start:
+        if not said and start < done < total:  # none after the last chunk: nothing left
             said = True
             wall = time.perf_counter() - t0
             rest = wall / (done - start) * (total - done)
@@ -645,7 +693,7 @@ def _other_build(out: Path) -> bool:
     return False
 
 
-def _dry_run(cfg, out: Path) -> int:
+def _dry_run(cfg, out: Path, overwrite: bool = False) -> int:
     """``legjax sweep --dry-run``: the plan, disk and memory estimates; nothing written."""
     from legjax.cube import zarrstore
     from legjax.sweep import estimate
@@ -670,7 +718,9 @@ def _dry_run(cfg, out: Path) -> int:
         print(f"time: {work:.3g} leg-steps, about {_duration(work / EULER_RATE)} at "
               f"{EULER_RATE:.1e} leg-steps/s (2 CPU cores, docs/performance.md; the sweep "
               "logs its own estimate after its first chunk)")  # fmt: skip
-    if out.exists():
+    if out.exists() and overwrite:
+        print(f"output: {out} exists: --overwrite would recompute it")
+    elif out.exists():
         same = _identity(out) == ("sweep", cfg.method, cfg.hash())
         if same and zarr and zarrstore.is_partial(out) and _other_build(out):
             print(f"output: {out} holds this sweep part way, from another legjax build: the "
@@ -690,12 +740,9 @@ def _plot(args) -> int:
     import legjax
     from legjax.cube.io import CubeError
     from legjax.plot import plot_cube
-    from legjax.plot.density import image_formats, select
+    from legjax.plot.density import select
 
-    out = Path(args.output or Path(args.cube).with_suffix(".png"))
-    if out.suffix.lstrip(".").lower() not in image_formats():
-        raise CubeError(f"output {out} is not an image: use one of "
-                        f".{', .'.join(image_formats())} (-o x.png)")  # fmt: skip
+    out = _image_path(args.output or Path(args.cube).with_suffix(".png"))
     ds = legjax.open_cube(args.cube)
     picks = dict(alpha=args.alpha, vbar=args.vbar, leg=args.leg, start=args.start)
     if ds.attrs.get("kind") == "chart":
@@ -708,11 +755,33 @@ def _plot(args) -> int:
         return 0
     if "density" not in ds:
         raise CubeError(f"{args.cube} holds no density variable: not a legjax cube or chart")
+    from legjax.cube import zarrstore
+
+    status = zarrstore.status_line(ds)
+    if status and int(ds["done"].values.sum()) < ds.sizes["chunk"]:  # a store still growing
+        log.warning("%s: %s; its unfinished slices (density NaN) are drawn empty, as "
+                    "slices with no defined phase are", args.cube, status)  # fmt: skip
     if args.vbar is not None and len(args.vbar) > 3:
         raise CubeError(f"--vbar takes at most 3 speeds (got {len(args.vbar)}); leave it out "
                         "for the vbar-phi image")  # fmt: skip
     print(f"wrote {plot_cube(select(ds, **picks), out)}")
     return 0
+
+
+def _image_path(out) -> Path:
+    """``out`` as a Path, checked before any work: its suffix must be an image format that
+    matplotlib writes (else it refuses, or, with no suffix, writes ``out.png`` while the
+    command would report ``out``)."""
+    from legjax.config import ConfigError
+    from legjax.plot.density import image_formats
+
+    out = Path(out)
+    if out.suffix.lstrip(".").lower() not in image_formats():
+        raise ConfigError(f"output {out} is not an image: use one of "
+                          f".{', .'.join(image_formats())} (-o x.png)")  # fmt: skip
+    if out.is_dir():
+        raise ConfigError(f"output path {out} is a directory")
+    return out
 
 
 def _info(args) -> int:
@@ -773,6 +842,8 @@ def _compare(args) -> int:
     from legjax.cube import compare
     from legjax.plot.compare import plot_side_by_side
 
+    if args.output:
+        _image_path(args.output)  # before the table: a bad -o is refused up front
     a, b = legjax.open_cube(args.a), legjax.open_cube(args.b)
     print(compare.table(compare.distances(a, b)))
     if args.output:
@@ -793,9 +864,9 @@ def _figure(args) -> int:
     for note in _config_sign_notes(args.mechanism, args.alpha):
         log.warning("%s", note)
     name = f"fig3_M{tag(args.mechanism)}_vbar{args.vbar:g}_alpha{tag(args.alpha)}_{args.start}"
+    out = _image_path(args.output or f"{name}.png")
     try:  # theory rejects bad parameters with ValueError: bad input, not a crash
-        out = figures.fig3(args.mechanism, args.vbar, args.alpha, args.start,
-                           out=args.output or f"{name}.png")  # fmt: skip
+        out = figures.fig3(args.mechanism, args.vbar, args.alpha, args.start, out=out)
     except ValueError as e:
         print(f"legjax: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -821,7 +892,7 @@ def _gait(args) -> int:
     from legjax.plot import gait
 
     cfg = _config(args)
-    out = args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png"
+    out = _image_path(args.output or f"gait_{cfg.preset}_vbar{args.vbar:g}_ic{args.ic}.png")
     try:  # out-of-range ic, alpha index, times: bad input, not a crash
         data = gait.gait_data(cfg, args.vbar, ic=args.ic, alpha_index=args.alpha_index,
                               t_start=args.t_start, duration=args.duration)  # fmt: skip
@@ -898,6 +969,10 @@ def _main(argv: list[str]) -> int:
                  "reproduce": _reproduce, "states": _states}  # fmt: skip
         return verbs[args.verb](args)
     except (ConfigError, CubeError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        print(f"legjax: error: {e}", file=sys.stderr)
+    except OSError as e:  # any other about a named path: -o under a file, a read-only disk
+        if e.filename is None:  # not about a path the user named (a broken pipe: main())
+            raise
         print(f"legjax: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
         out = str(getattr(args, "out_path", ""))

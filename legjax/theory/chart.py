@@ -92,42 +92,44 @@ def config_hash(text: str) -> str:
 
 def load_chart_config(path, overrides=()) -> ChartConfig:
     """Read, override (``--set``) and validate a chart config."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: malformed TOML: {e}") from None
-    for section in data:
-        if section not in DEFAULTS:
-            raise ConfigError(f"unknown section [{section}] in a chart config; allowed: "
-                              f"{', '.join(DEFAULTS)}")  # fmt: skip
+    data = _config.read_toml(Path(path))
+    _check_chart_keys(data)
     full = copy.deepcopy(DEFAULTS)
     for section, values in data.items():
-        if not isinstance(values, dict):
-            raise ConfigError(f"[{section}] must be a table, got {values!r}")
-        for key in values:
-            if key not in DEFAULTS[section]:
-                raise ConfigError(f"unknown key {section}.{key}; allowed in {section}: "
-                                  f"{', '.join(sorted(DEFAULTS[section]))}")  # fmt: skip
         full[section].update(values)
     for assignment in overrides:
         _config.apply_override(full, assignment)
     return chart_from_dict(full)
 
 
+def _check_chart_keys(data: dict) -> None:
+    """Refuse (one line) a section or key a chart config does not have: in the file, or
+    added by ``--set`` (a misspelt ``--set chart.nmax=100`` would otherwise be ignored)."""
+    for section, values in data.items():
+        if section not in DEFAULTS:
+            raise ConfigError(f"unknown section [{section}] in a chart config; allowed: "
+                              f"{', '.join(DEFAULTS)}")  # fmt: skip
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{section}] must be a table, got {values!r}")
+        for key in values:
+            if key not in DEFAULTS[section]:
+                raise ConfigError(f"unknown key {section}.{key}; allowed in {section}: "
+                                  f"{', '.join(sorted(DEFAULTS[section]))}")  # fmt: skip
+
+
 def chart_from_dict(full: dict) -> ChartConfig:
+    _check_chart_keys(full)
     m, ch = full["model"], full["chart"]
     sweep_like = _config.from_dict({"model": m, "sweep": {"vbar": [0.5]}})  # model checks
     mech = ch["mechanism"]
     if isinstance(mech, bool) or mech not in (1, 2, 3):
         raise ConfigError(f"chart.mechanism must be 1, 2 or 3, got {mech!r}")
+    mech = int(mech)  # 1.0 reads as 1, as network.mechanism does (it indexed lists)
     vbar = _config._grid("chart.vbar", ch["vbar"])
     if np.any(vbar <= 0):
         raise ConfigError(f"chart.vbar must be > 0, got min {vbar.min()}")
     alpha = _config._grid("chart.alpha", ch["alpha"])
-    ints = {"nx": 2, "n_max": 1, "workers": 0}
+    ints = {"nx": 3, "n_max": 1, "workers": 0}  # nx: linspace(IPEP, IAEP, nx) less its ends
     for key, lo in ints.items():
         v = ch[key]
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -337,7 +339,8 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
             finish(i, _row(t))
     else:
         ctx = multiprocessing.get_context("spawn")  # no fork of a process that runs jax
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_exit_with_parent,
+                                    initargs=(os.getpid(),)) as pool:  # fmt: skip
             futures = {pool.submit(_row, t): i for i, t in tasks.items()}
             try:
                 for f in cf.as_completed(futures):
@@ -349,6 +352,23 @@ def _rows(cfg: ChartConfig, progress, store) -> list[dict[str, np.ndarray]]:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return rows
+
+
+def _exit_with_parent(parent: int, every_s: float = 0.5) -> None:
+    """Pool initializer: a daemon thread ends this worker (``os._exit``) once ``parent``, the
+    process that started it, is gone. A ``legjax chart`` killed without cleanup (SIGKILL,
+    SIGTERM) otherwise left its workers blocked on the pool's queue for ever: running their
+    rows for nothing, then idle, holding the terminal's or a pipe's output open (so
+    ``legjax chart ... | tee log`` never returned)."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="legjax-parent-watch", daemon=True).start()
 
 
 def _read_row(store, i: int, n_alpha: int) -> dict[str, np.ndarray] | None:

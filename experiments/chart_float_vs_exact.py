@@ -4,10 +4,10 @@
     mkdir /tmp/before && git archive 85ade3b legjax | tar -x -C /tmp/before  # code before the fix
     python experiments/chart_float_vs_exact.py --mech 1 --root /tmp/before
 
-Classifies every computed cell (``known``) of the 100 x 100 reference grid
-(tests/data/chart_exact_m{mech}.npz, ``experiments/chart_references.py``), in the seeded order,
-in floats, in one process, and prints the number of cells whose
-fields differ from the exact ones, cells per CPU second (the machine may be shared) and,
+Classifies every computed cell (``known``) of the 100 x 100 reference grid (M3: 20 x 20,
+n_max 120; tests/data/chart_exact_m{mech}.npz, ``experiments/chart_references.py``), in the
+seeded order, in floats, in one process, and prints the number of cells whose fields differ
+from the exact ones, cells per CPU second (the machine may be shared) and,
 for a checkout with guarded floats, the share of cells recomputed in rationals. ``--root``
 imports legjax from another tree.
 """
@@ -28,7 +28,7 @@ FIELDS = ("iterations", "status", "period", "multiple_stepping", "pieces_first",
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mech", type=int, choices=(1, 2), required=True)
+    ap.add_argument("--mech", type=int, choices=(1, 2, 3), required=True)
     ap.add_argument("--root", help="import legjax from this tree (default: this checkout)")
     ap.add_argument("--cells", type=int, default=0,
                     help="only the first N known cells in the seeded order (0 = all)")  # fmt: skip
@@ -44,7 +44,8 @@ def main() -> None:
     perm = np.random.default_rng(13 + args.mech).permutation(nv * na)
     cells = [divmod(int(c), na) for c in perm if ref["known"].flat[c]]
     cells = cells[: args.cells] if args.cells else cells
-    kw = dict(nx=2001, n_max=60, band=0.05, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0)
+    kw = dict(nx=2001, n_max=120 if args.mech == 3 else 60, band=0.05, iaep=1.0, ipep=-1.0,
+              c=0.1, vp=1.0)  # fmt: skip
     wrong = {f: 0 for f in FIELDS}
     any_wrong, fallback, cols = 0, 0, {}
     t0, c0 = time.perf_counter(), time.process_time()

@@ -35,15 +35,16 @@ def _want(ref, prefix, i, j):
 
 
 def _mismatch(mech, v, a, want):
-    got = chart.classify(mech, float(v), float(a), **KW)
+    got = chart.classify(mech, float(v), float(a), **dict(KW, n_max=120 if mech == 3 else 60))
     bad = [f for f in FIELDS if not np.array_equal(np.asarray(got[f]), np.asarray(want[f]))]
     return (float(v), float(a), bad) if bad else None
 
 
-@pytest.mark.parametrize("mech", [1, 2])
-def test_float_chart_equals_exact_on_a_seeded_sample(mech):
-    """250 seeded cells of each 100 x 100 chart (500 in all; the first computed cells of the
-    order ``chart_references.order`` draws): iterations, pieces, signature, status, period,
+@pytest.mark.parametrize(("mech", "cells"), [(1, 250), (2, 250), (3, 40)])
+def test_float_chart_equals_exact_on_a_seeded_sample(mech, cells):
+    """250 seeded cells of the 100 x 100 M1 and M2 charts and 40 of the 20 x 20 M3 one
+    (n_max 120, as its config; the first computed cells of the order
+    ``chart_references.order`` draws): iterations, pieces, signature, status, period,
     multiple stepping and compression equal the exact references cell by cell. Catches
     every float artefact of docs/chart.md that falls in the sample (before the fix: 169 of
     the 10000 M1 cells and 604 of the M2 cells were wrong, docs/chart.md), and a guarded
@@ -51,10 +52,10 @@ def test_float_chart_equals_exact_on_a_seeded_sample(mech):
     ref = _ref(mech)
     nv, na = ref["iterations"].shape
     perm = np.random.default_rng(13 + mech).permutation(nv * na)
-    cells = [int(c) for c in perm if ref["known"].flat[c]][:250]
-    assert len(cells) == 250
+    sample = [int(c) for c in perm if ref["known"].flat[c]][:cells]
+    assert len(sample) == cells
     bad = []
-    for c in cells:
+    for c in sample:
         i, j = divmod(c, na)
         m = _mismatch(mech, ref["vbar"][i], ref["alpha"][j], _want(ref, "", i, j))
         if m:

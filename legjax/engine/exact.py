@@ -36,6 +36,9 @@ import numpy as np
 from legjax.engine import simulate
 
 MAX_EVENTS = 64  # default per-cycle switch budget (``integrate.max_events``)
+# event times within this many ulps of T1 before a segment end are ties: the event is the next
+# segment's (``_cycle``); well below any gap the dynamics makes (measured ties: a few ulps)
+TIE_ULPS = 64
 
 
 @jax.tree_util.register_dataclass
@@ -192,6 +195,7 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
     ur, vp, iaep = p.ur, jnp.asarray(p.vp, dtype), jnp.asarray(p.iaep, dtype)
     ipep = jnp.asarray(p.ipep, dtype)
     inf = jnp.asarray(jnp.inf, dtype)
+    tie = jnp.asarray(TIE_ULPS * np.finfo(dtype).eps, dtype) * g.t1
     i32 = jnp.int32
 
     def body(e: _Ev) -> _Ev:
@@ -213,8 +217,11 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
         )
         tau = jnp.where(e.prot, tau_aep, tau_pep)
         # An event at exactly the segment end belongs to the next segment (found by the
-        # check at its start), hence the strict inequality.
-        due = ~e.pinned & (tau < tau_seg)
+        # check at its start), hence the strict inequality; "exactly" up to the rounding of
+        # the times (``TIE_ULPS``), so that structural ties are decided as the spec decides
+        # them, not by rounding (L2 released from the IAEP at Tp with L1 reaches the IPEP
+        # exactly at T1: M1 above D).
+        due = ~e.pinned & (tau < tau_seg - tie)
         switch = due & (e.events < p.max_events)
         give_up = due & (e.events >= p.max_events)
         onset = switch & ~e.prot

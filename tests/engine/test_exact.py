@@ -5,6 +5,7 @@ symbolic return maps of ``legjax.theory`` as an independent oracle."""
 
 import math
 import tomllib
+from fractions import Fraction as F
 from pathlib import Path
 
 import jax
@@ -194,7 +195,8 @@ def test_m2_chatter_is_reported_in_counted_cycles():
     retracts through the window's rising edge (protraction starts, and retraction starts
     with x0 > IPEP + u_r Tp), or it reaches the IAEP inside the window (retraction starts with
     x0 < IPEP + c IAEP). (From cycle 1 on, L2 reaches the IAEP exactly when the window closes,
-    a tie decided by rounding in both engines, so the spec's window rarely sees chatter.)"""
+    a tie the engine decides as the spec does, ``exact.TIE_ULPS``: the spec's window sees no
+    chatter, as the exact maps say: test_chart.py::test_m2_above_d_chatter_is_transient.)"""
     cfg = exact_cfg(
         network={"mechanism": 2},
         sweep={"vbar": [0.3, 0.6], "alpha": [2.5], "ic": {"num": 41}},
@@ -230,7 +232,33 @@ def test_m2_chatter_is_reported_in_counted_cycles():
     # which the engine's shortcut keeps at x0 while the plain float loop drifts by an ulp
     # and then chatters (``docs/exact.md``, "Periodic-orbit shortcut").
     np.testing.assert_array_equal(got[away], chatters.reshape(got.shape)[away])
-    assert 0 < got.sum() < got.size  # both outcomes occur
+    # exactly, every start settles in cycle 0 on that tie orbit (rationals: the test named in
+    # the docstring), so no window cycle chatters; rounding once decided it, either way
+    assert got.sum() == 0
+
+
+@pytest.mark.parametrize("vbar", [0.24, 0.3, 0.58, 0.6, 0.82, 0.9])
+def test_m1_above_d_chatters_every_cycle_whatever_the_rounding(vbar):
+    """M1 with alpha1 = 2.5 > D: the PEP is above the AEP while L1 protracts, so L2 is pinned
+    at the IAEP until Tp, retracts with L1 and reaches the IPEP exactly at T1: an event that
+    belongs to the next cycle, whose onset at s = 0 chatters again (docs/exact-spec.md). So
+    every cycle chatters and none is defined. The oracle is the exact (rational) return map:
+    Sigma sends every start to (IPEP, retracting) with one chattering onset. The engine once
+    left the tie at T1 to rounding and, at some speeds (0.24, 0.58, 0.6, 0.82 here), locked L2
+    to L1 with phase 0 in every window cycle, status ok."""
+    a = F(5, 2)
+    for start in theory.STARTS:
+        m = theory.first_return(1, F(str(vbar)), a, start)
+        for p in m.pieces:
+            assert p.chatter and p.onsets == 1 and not p.protracting
+            assert p.slope == 0 and p.intercept == -1
+    cfg = exact_cfg(
+        network={"mechanism": 1}, sweep={"vbar": [vbar], "alpha": [2.5], "ic": {"num": 9}}
+    )
+    res, shape = run_exact(cfg)
+    assert np.all(res["cycles"] == 0) and np.all(res["undefined"] > 0)
+    np.testing.assert_array_equal(res["chatter"], res["undefined"][:, 0])
+    assert np.all(np.isnan(res["phase"]))
 
 
 @pytest.mark.usefixtures("x64")  # calls the engine's jax building blocks directly

@@ -1141,14 +1141,22 @@ def trajectory(mechanism, vbar, alpha, start: str, x0: float, cycles: int = 2, *
     Returns {"t": (k,), "x": (k,)} the corners of L2's piecewise-linear path (time from the
     first onset of L1, config time units), and {"pep_t", "pep"}: PEP_2(t) as a polyline with
     its vertical jumps; onsets as {"onset_t"}.
+
+    Computed in rationals (``Fraction`` of every input: the decisions exact arithmetic makes,
+    as ``iterate`` and the engines', e.g. the tie of M1 above D, where L2 reaches the IPEP
+    exactly at T1); the outputs are floats.
     """
-    g = geometry(mechanism, vbar, alpha, **geom)
+    geometry(mechanism, vbar, alpha, **geom)  # validates
+    alphas = alpha if isinstance(alpha, tuple | list) else (alpha,)
+    q = lambda v: v if isinstance(v, Fraction) else Fraction(float(v))  # noqa: E731
+    g = geometry(mechanism, q(vbar), tuple(q(a) for a in alphas),
+                 **{k: q(v) for k, v in {**_GEOM, **geom}.items()})  # fmt: skip
     segs = g.segments()
-    x, prot = Aff(float(x0), 0.0), _start(start)
+    x, prot = Aff(q(x0), Fraction(0)), _start(start)
     ts, xs, on = [], [], []
     T1 = float(g.T1)
     for k in range(cycles):
-        orc = Oracle(float(x0), -math.inf, math.inf, 64 * np.finfo(float).eps)
+        orc = Oracle(q(x0), -math.inf, math.inf, 0.0)
         out = one_cycle(g, segs, x, prot, orc, max_events)
         for t, v in out.path:
             ts.append(k * T1 + float(t.a))

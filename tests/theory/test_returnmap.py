@@ -430,3 +430,15 @@ def test_m2_window_longer_than_the_retraction_ends_with_it(num):
     assert float(x1) == pytest.approx(0.8, abs=1e-12) and not prot
     p = m.pieces[int(m.index(0.8))]
     assert p.onsets == 1 and float(p.onset_time.a + p.onset_time.b * 0.8) == pytest.approx(0.3)
+
+
+def test_trajectory_decides_the_tie_at_t1_exactly():
+    """M1 with alpha1 = 2.592 > D, vbar 0.0831, from (0.673887, retracting): L2 meets the IPEP
+    at s = 0 with the PEP above the AEP (chatter), is pinned at the IAEP until Tp, retracts
+    with L1 and reaches the IPEP exactly at T1, which starts the next cycle: one onset per
+    cycle, at k T1 (docs/exact-spec.md, by hand). The float trajectory once put that onset
+    an ulp before T1 and protracted, doubling the onsets of Fig. 3A's panel."""
+    v = 0.0831
+    tr = theory.trajectory(1, v, 2.592, "retraction", 0.673887, 3)
+    t1 = 2 + 2 / v
+    np.testing.assert_allclose(tr["onset_t"], [0.0, t1, 2 * t1], rtol=0, atol=1e-9)

@@ -79,9 +79,8 @@ def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> G
         raise ValueError(
             f"mechanism must be 1, 2, 3 or a tuple of distinct ones, got {mechanism!r}"
         )
-    if not vbar > 0:
-        raise ValueError(f"vbar must be > 0, got {vbar!r}")
     nums = dict(vbar=vbar, iaep=iaep, ipep=ipep, c=c, vp=vp)
+    _check(nums, mechs, alphas)
     if any(isinstance(v, Fraction) for v in (vbar, *alphas)):
         # exact mode: every number rational, floats read as the decimals they print as
         nums = {k: _rational(v) for k, v in nums.items()}
@@ -98,6 +97,26 @@ def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> G
     for m, al in zip(mechs, alphas, strict=True):
         a[m - 1] = al
     return Geometry(nums["vbar"], tuple(a), nums["iaep"], nums["ipep"], nums["c"], nums["vp"])
+
+
+def _check(nums: dict, mechs: tuple, alphas: tuple) -> None:
+    """Refuse a geometry where the model is undefined (the config's rules, ``legjax.config``):
+    every number finite, vbar > 0, iaep > ipep, vp > 0, c in [0, 1]."""
+    val = {k: float(v.v if type(v) is Fl else v) for k, v in nums.items()}
+    for m, a in zip(mechs, alphas, strict=True):
+        if not math.isfinite(float(a.v if type(a) is Fl else a)):
+            raise ValueError(f"alpha of mechanism {m} must be finite, got {a!r}")
+    for k, v in val.items():
+        if not math.isfinite(v):
+            raise ValueError(f"{k} must be finite, got {nums[k]!r}")
+    if not val["vbar"] > 0:
+        raise ValueError(f"vbar must be > 0, got {nums['vbar']!r}")
+    if not val["iaep"] > val["ipep"]:
+        raise ValueError(f"iaep ({nums['iaep']!r}) must be greater than ipep ({nums['ipep']!r})")
+    if not val["vp"] > 0:
+        raise ValueError(f"vp must be > 0 (protraction velocity), got {nums['vp']!r}")
+    if not 0 <= val["c"] <= 1:
+        raise ValueError(f"c must lie in [0, 1] (M2 window, eq. 3), got {nums['c']!r}")
 
 
 def _rational(v) -> Fraction:

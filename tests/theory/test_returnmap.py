@@ -2,6 +2,7 @@
 model's invariants and its stability structure. Misprints are reproduced in exact rational
 arithmetic (``fractions.Fraction``) at several points, never on floats alone."""
 
+import math
 from fractions import Fraction as F
 
 import jax
@@ -11,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from legjax import theory
+from legjax import config, theory
 from legjax.engine import exact
 from legjax.theory import paper
 
@@ -442,3 +443,30 @@ def test_trajectory_decides_the_tie_at_t1_exactly():
     tr = theory.trajectory(1, v, 2.592, "retraction", 0.673887, 3)
     t1 = 2 + 2 / v
     np.testing.assert_allclose(tr["onset_t"], [0.0, t1, 2 * t1], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        (dict(iaep=-1.0, ipep=1.0), "iaep"),  # AEP below the PEP: was accepted, a map came back
+        (dict(iaep=1.0, ipep=1.0), "iaep"),  # D = 0: ZeroDivisionError
+        (dict(vp=-1.0), "vp"),  # IndexError
+        (dict(vp=0.0), "vp"),  # ZeroDivisionError
+        (dict(c=1.5), "c"),  # accepted
+        (dict(c=-0.2), "c"),  # accepted
+        (dict(vbar=math.inf), "vbar"),  # OverflowError
+        (dict(alpha=math.nan), "alpha"),  # "cannot convert NaN to integer ratio"
+    ],
+)
+def test_geometry_where_the_model_is_undefined_is_refused(kw, name):
+    """The theory API refuses what the config refuses (legjax.config: iaep > ipep, vp > 0,
+    c in (0, 1), finite numbers), with a ValueError naming the input, instead of a map or an
+    unrelated exception."""
+    args = {"vbar": 0.5, "alpha": -0.6, **kw}
+    vbar, alpha = args.pop("vbar"), args.pop("alpha")
+    with pytest.raises(ValueError, match=name):
+        theory.first_return(1, vbar, alpha, "retraction", **args)
+    with pytest.raises(config.ConfigError):  # the same inputs in a config (the reference)
+        model = {k: v for k, v in kw.items() if k in ("iaep", "ipep", "vp", "c")}
+        sweep = {"vbar": [vbar], "alpha": [alpha], "ic": {"num": 3}}
+        config.from_dict({"model": model, "sweep": sweep})

@@ -187,8 +187,9 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
 
     Also returns ``free`` (() bool): every switch of the cycle is one an uncoupled leg makes,
     an AEP or an onset where the PEP is the IPEP itself (a segment with ``pep == ipep``
-    exactly, met from at or above it), and L2 never retracts below the IPEP. L2 then moves
-    as an uncoupled leg for the whole cycle, whose period is exactly ``T1``: in exact
+    exactly, met from at or above it), L2 starts in [IPEP, IAEP] and never retracts below
+    the IPEP. L2 then moves as an uncoupled leg for the whole cycle, whose period is exactly
+    ``T1``: in exact
     arithmetic the cycle ends in the state it started from (an identity piece of Sigma),
     whatever rounding the float arithmetic of the cycle leaves."""
     dtype = x.dtype
@@ -255,7 +256,11 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
     e = _Ev(
         s=jnp.zeros((), dtype), seg=jnp.where(active, 0, 3).astype(i32), x=x, prot=prot,
         pinned=jnp.asarray(False), events=i32(0), onsets=i32(0),
-        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0), free=jnp.asarray(True),
+        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0),
+        # an uncoupled leg returns to its start after T1 only from its own cycle: not from
+        # below the IPEP, where a coupling can leave L2 (M1 under -D/vbar: a whole cycle
+        # of protraction from there, no switch at all, is not the identity)
+        free=(x >= ipep) & (x <= iaep),
     )  # fmt: skip
     e = jax.lax.while_loop(lambda e: e.seg < 3, body, e)
     cyc = Cycle(

@@ -222,3 +222,32 @@ def test_fill_counts_each_residue_of_the_period():
         np.testing.assert_allclose([g[r] for g in got[:2]], want[:2], rtol=0, atol=1e-12)
         assert [int(g[r]) for g in got[2:]] == want[2:], cases[r]
         assert (float(out.x[r]), bool(out.prot[r])) == x_end, cases[r]
+
+
+@pytest.mark.parametrize(
+    "vbar, a", [(2.0, (-3.0, 0.0, 0.0)), (3.0, (-4.0, 0.0, 0.0)), (2.0, (-3.0, 0.0, -1.0))]
+)
+def test_a_cycle_from_below_the_ipep_is_not_snapped_as_uncoupled(vbar, a):
+    """M1 under -D/vbar: L2 can end a cycle protracting far below the IPEP, and spend the whole
+    next cycle protracting, with no switch at all. That cycle is not the identity (an
+    uncoupled leg returns to its start only from its own cycle, in [IPEP, IAEP]); snapping it
+    to its start made the shortcut replay it forever: NaN phases in every window cycle, the
+    default settings' result for most of these runs. The event loop (max_period = 0) is the
+    reference; one run is checked against the rational computation by hand: from
+    (0.27392337, retracting) at (2, -3) the cycles end at -2.72607663 (protracting: the IPEP
+    + a1 ramp), then -2.72607663 + v_p T1 = 0.27392337 (protraction only), then settle on
+    -0.54784674 with onset phase 0.84928224666... (ratsim in /tmp, Fractions)."""
+    x0 = np.concatenate([np.linspace(-0.95, 0.95, 9), [0.27392337]])
+    n = len(x0)
+    t1 = exact.period(vbar, 1.0, 1.0, -1.0)
+    lo, hi = exact.window_cycles(np.array([t1]), 10 * t1, 20 * t1)
+    args = (np.tile(x0, 2), np.repeat([False, True], n),
+            exact.params(np.full(2 * n, vbar), np.tile(a, (2 * n, 1))),
+            np.full(2 * n, lo[0]), np.full(2 * n, hi[0]))  # fmt: skip
+    n_cycles = int(hi[0]) + 1
+    off = exact.run_chunks(args, n_cycles, chunk_size=4096, max_period=0)
+    on, _ = with_shortcut(args, n_cycles, max_period=1)
+    assert_same(on, off)
+    assert np.isfinite(off["phase"]).mean() > 0.5
+    if a == (-3.0, 0.0, 0.0):
+        assert abs(reduce.circ_distance(on["phase"][n - 1, 0], 0.8492822466666666)) < 1e-12

@@ -36,6 +36,9 @@ import numpy as np
 from legjax.engine import simulate
 
 MAX_EVENTS = 64  # default per-cycle switch budget (``integrate.max_events``)
+# event times within this many ulps of T1 before a segment end are ties: the event is the next
+# segment's (``_cycle``); well below any gap the dynamics makes (measured ties: a few ulps)
+TIE_ULPS = 64
 
 
 @jax.tree_util.register_dataclass
@@ -184,14 +187,16 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
 
     Also returns ``free`` (() bool): every switch of the cycle is one an uncoupled leg makes,
     an AEP or an onset where the PEP is the IPEP itself (a segment with ``pep == ipep``
-    exactly, met from at or above it), and L2 never retracts below the IPEP. L2 then moves
-    as an uncoupled leg for the whole cycle, whose period is exactly ``T1``: in exact
+    exactly, met from at or above it), L2 starts in [IPEP, IAEP] and never retracts below
+    the IPEP. L2 then moves as an uncoupled leg for the whole cycle, whose period is exactly
+    ``T1``: in exact
     arithmetic the cycle ends in the state it started from (an identity piece of Sigma),
     whatever rounding the float arithmetic of the cycle leaves."""
     dtype = x.dtype
     ur, vp, iaep = p.ur, jnp.asarray(p.vp, dtype), jnp.asarray(p.iaep, dtype)
     ipep = jnp.asarray(p.ipep, dtype)
     inf = jnp.asarray(jnp.inf, dtype)
+    tie = jnp.asarray(TIE_ULPS * np.finfo(dtype).eps, dtype) * g.t1
     i32 = jnp.int32
 
     def body(e: _Ev) -> _Ev:
@@ -213,8 +218,11 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
         )
         tau = jnp.where(e.prot, tau_aep, tau_pep)
         # An event at exactly the segment end belongs to the next segment (found by the
-        # check at its start), hence the strict inequality.
-        due = ~e.pinned & (tau < tau_seg)
+        # check at its start), hence the strict inequality; "exactly" up to the rounding of
+        # the times (``TIE_ULPS``), so that structural ties are decided as the spec decides
+        # them, not by rounding (L2 released from the IAEP at Tp with L1 reaches the IPEP
+        # exactly at T1: M1 above D).
+        due = ~e.pinned & (tau < tau_seg - tie)
         switch = due & (e.events < p.max_events)
         give_up = due & (e.events >= p.max_events)
         onset = switch & ~e.prot
@@ -248,7 +256,11 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
     e = _Ev(
         s=jnp.zeros((), dtype), seg=jnp.where(active, 0, 3).astype(i32), x=x, prot=prot,
         pinned=jnp.asarray(False), events=i32(0), onsets=i32(0),
-        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0), free=jnp.asarray(True),
+        first=jnp.asarray(jnp.nan, dtype), chatter=i32(0),
+        # an uncoupled leg returns to its start after T1 only from its own cycle: not from
+        # below the IPEP, where a coupling can leave L2 (M1 under -D/vbar: a whole cycle
+        # of protraction from there, no switch at all, is not the identity)
+        free=(x >= ipep) & (x <= iaep),
     )  # fmt: skip
     e = jax.lax.while_loop(lambda e: e.seg < 3, body, e)
     cyc = Cycle(

@@ -79,9 +79,8 @@ def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> G
         raise ValueError(
             f"mechanism must be 1, 2, 3 or a tuple of distinct ones, got {mechanism!r}"
         )
-    if not vbar > 0:
-        raise ValueError(f"vbar must be > 0, got {vbar!r}")
     nums = dict(vbar=vbar, iaep=iaep, ipep=ipep, c=c, vp=vp)
+    _check(nums, mechs, alphas)
     if any(isinstance(v, Fraction) for v in (vbar, *alphas)):
         # exact mode: every number rational, floats read as the decimals they print as
         nums = {k: _rational(v) for k, v in nums.items()}
@@ -98,6 +97,26 @@ def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> G
     for m, al in zip(mechs, alphas, strict=True):
         a[m - 1] = al
     return Geometry(nums["vbar"], tuple(a), nums["iaep"], nums["ipep"], nums["c"], nums["vp"])
+
+
+def _check(nums: dict, mechs: tuple, alphas: tuple) -> None:
+    """Refuse a geometry where the model is undefined (the config's rules, ``legjax.config``):
+    every number finite, vbar > 0, iaep > ipep, vp > 0, c in [0, 1]."""
+    val = {k: float(v.v if type(v) is Fl else v) for k, v in nums.items()}
+    for m, a in zip(mechs, alphas, strict=True):
+        if not math.isfinite(float(a.v if type(a) is Fl else a)):
+            raise ValueError(f"alpha of mechanism {m} must be finite, got {a!r}")
+    for k, v in val.items():
+        if not math.isfinite(v):
+            raise ValueError(f"{k} must be finite, got {nums[k]!r}")
+    if not val["vbar"] > 0:
+        raise ValueError(f"vbar must be > 0, got {nums['vbar']!r}")
+    if not val["iaep"] > val["ipep"]:
+        raise ValueError(f"iaep ({nums['iaep']!r}) must be greater than ipep ({nums['ipep']!r})")
+    if not val["vp"] > 0:
+        raise ValueError(f"vp must be > 0 (protraction velocity), got {nums['vp']!r}")
+    if not 0 <= val["c"] <= 1:
+        raise ValueError(f"c must lie in [0, 1] (M2 window, eq. 3), got {nums['c']!r}")
 
 
 def _rational(v) -> Fraction:
@@ -1141,14 +1160,22 @@ def trajectory(mechanism, vbar, alpha, start: str, x0: float, cycles: int = 2, *
     Returns {"t": (k,), "x": (k,)} the corners of L2's piecewise-linear path (time from the
     first onset of L1, config time units), and {"pep_t", "pep"}: PEP_2(t) as a polyline with
     its vertical jumps; onsets as {"onset_t"}.
+
+    Computed in rationals (``Fraction`` of every input: the decisions exact arithmetic makes,
+    as ``iterate`` and the engines', e.g. the tie of M1 above D, where L2 reaches the IPEP
+    exactly at T1); the outputs are floats.
     """
-    g = geometry(mechanism, vbar, alpha, **geom)
+    geometry(mechanism, vbar, alpha, **geom)  # validates
+    alphas = alpha if isinstance(alpha, tuple | list) else (alpha,)
+    q = lambda v: v if isinstance(v, Fraction) else Fraction(float(v))  # noqa: E731
+    g = geometry(mechanism, q(vbar), tuple(q(a) for a in alphas),
+                 **{k: q(v) for k, v in {**_GEOM, **geom}.items()})  # fmt: skip
     segs = g.segments()
-    x, prot = Aff(float(x0), 0.0), _start(start)
+    x, prot = Aff(q(x0), Fraction(0)), _start(start)
     ts, xs, on = [], [], []
     T1 = float(g.T1)
     for k in range(cycles):
-        orc = Oracle(float(x0), -math.inf, math.inf, 64 * np.finfo(float).eps)
+        orc = Oracle(q(x0), -math.inf, math.inf, 0.0)
         out = one_cycle(g, segs, x, prot, orc, max_events)
         for t, v in out.path:
             ts.append(k * T1 + float(t.a))

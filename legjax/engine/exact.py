@@ -189,9 +189,8 @@ def _cycle(x, prot, p: ExactParams, g: _Seg, active) -> tuple[Cycle, jax.Array]:
     an AEP or an onset where the PEP is the IPEP itself (a segment with ``pep == ipep``
     exactly, met from at or above it), L2 starts in [IPEP, IAEP] and never retracts below
     the IPEP. L2 then moves as an uncoupled leg for the whole cycle, whose period is exactly
-    ``T1``: in exact
-    arithmetic the cycle ends in the state it started from (an identity piece of Sigma),
-    whatever rounding the float arithmetic of the cycle leaves."""
+    ``T1``: in exact arithmetic the cycle ends in the state it started from (an identity
+    piece of Sigma), whatever rounding the float arithmetic of the cycle leaves."""
     dtype = x.dtype
     ur, vp, iaep = p.ur, jnp.asarray(p.vp, dtype), jnp.asarray(p.iaep, dtype)
     ipep = jnp.asarray(p.ipep, dtype)

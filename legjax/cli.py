@@ -180,7 +180,6 @@ def _states(args) -> int:
     if out is not None:
         from legjax.cube.io import atomic_path
 
-        out.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(out) as tmp:  # a kill mid-write leaves the old file, or none
             ds.to_netcdf(tmp, engine="h5netcdf")
         print(f"wrote {out}")
@@ -512,7 +511,7 @@ def _sweep(args) -> int:
             log.info("resuming %s: %d of %d chunks already done%s", store.dir,
                      len(store.done_before), store.n_chunks, note)  # fmt: skip
         runs = cfg.n_runs
-        resumed = sum(store.bounds(k)[1] - store.bounds(k)[0] for k in store.done_before)
+        resumed = sum(hi - lo for lo, hi in map(store.bounds, store.done_before))
         legs = 2 if cfg.network is None else len(cfg.network.legs)
         steps = cfg.n_transient + cfg.n_window
         bar, progress = _bar(args, runs, "run", "sweep")

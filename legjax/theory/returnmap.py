@@ -100,8 +100,9 @@ def geometry(mechanism, vbar, alpha, *, iaep=1.0, ipep=-1.0, c=0.1, vp=1.0) -> G
 
 
 def _check(nums: dict, mechs: tuple, alphas: tuple) -> None:
-    """Refuse a geometry where the model is undefined (the config's rules, ``legjax.config``):
-    every number finite, vbar > 0, iaep > ipep, vp > 0, c in [0, 1]."""
+    """Refuse a geometry where the model is undefined: every number finite, vbar > 0,
+    iaep > ipep, vp > 0, c in [0, 1] (``legjax.config`` checks the same, and refuses c = 0
+    and c = 1 as well)."""
     val = {k: float(v.v if type(v) is Fl else v) for k, v in nums.items()}
     for m, a in zip(mechs, alphas, strict=True):
         if not math.isfinite(float(a.v if type(a) is Fl else a)):
